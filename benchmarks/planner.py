@@ -10,9 +10,11 @@ Runs, side by side and in one go:
   60 s limit.
 
 For every task it prints the search-time ratios (pyperplan / ours and ours /
-FD), the end-to-end ratios (our parse + ground + search in-process against the
-whole peer process) and the expanded nodes (ours, ours until the last f-jump,
-FD's, FD's until the last jump), then totals and the targets.
+FD), the end-to-end ratios (our parse + ground + search in-process, with the
+grounding caches emptied first, against the whole peer process; for the DELTA
+sub-problems also in chain order, reusing what the previous sub-problems
+left) and the expanded nodes (ours, ours until the last f-jump, FD's, FD's
+until the last jump), then totals and the targets.
 
 Peers come from ``bash ../shared/tools/install-peers .peers`` (run from the
 repository root).  Usage::
@@ -70,10 +72,18 @@ class Row:
 # planners
 
 
-def run_ours(domain: Path, problem: Path, timeout: float) -> Run:
-    """Parse + ground + search in-process."""
+def run_ours(domain: Path, problem: Path, timeout: float, *, cold: bool = True) -> Run:
+    """Parse + ground + search in-process.
+
+    ``cold`` empties the grounding caches first; without it the run reuses
+    what earlier runs over the same domain left (a sub-goal chain in one
+    process, as the DELTA pipeline runs it).
+    """
+    from delta.planning.grounding import clear_cache
     from delta.planning.planner import NativePlanner
 
+    if cold:
+        clear_cache()
     t0 = time.perf_counter()
     try:
         res = NativePlanner("astar", "lmcut").solve(domain, problem, time_limit=timeout)
@@ -263,10 +273,12 @@ def report(rows: list[Row]) -> dict[str, object]:
         print(f"\n== {suite} ({len(srows)} tasks)")
         print(head)
         pp_ratios: list[float] = []
+        pp_ratios_big: list[float] = []
         fd_ratios: list[float] = []
         fd_ratios_big: list[float] = []
         e2e_fd: list[float] = []
         e2e_pp: list[float] = []
+        e2e_fd_chain: list[float] = []
         lj_excess: list[float] = []
         mismatches: list[str] = []
         sums = {"ours": 0.0, "fd": 0.0, "pp": 0.0}
@@ -277,8 +289,12 @@ def report(rows: list[Row]) -> dict[str, object]:
             rf = _ratio(o.search_s, f.search_s) if _solved(o) and _solved(f) and f else None
             ef = _ratio(f.total_s, o.total_s) if _solved(o) and _solved(f) and f else None
             ep = _ratio(p.total_s, o.total_s) if _solved(o) and _solved(p) and p else None
-            if rp is not None:
+            if rp is not None and p is not None:
                 pp_ratios.append(rp)
+                # pyperplan logs its search times to the millisecond: ratios
+                # mean something only where it searches for a while.
+                if (p.search_s or 0) >= 0.1:
+                    pp_ratios_big.append(rp)
             if rf is not None and f is not None and o is not None:
                 fd_ratios.append(rf)
                 if (f.search_s or 0) > 0.1:
@@ -287,6 +303,11 @@ def report(rows: list[Row]) -> dict[str, object]:
                 sums["fd"] += f.search_s or 0
             if ef is not None:
                 e2e_fd.append(ef)
+            oc = r.runs.get("ours_chain")
+            if oc is not None and _solved(oc) and _solved(f) and f is not None:
+                rc = _ratio(f.total_s, oc.total_s)
+                if rc is not None:
+                    e2e_fd_chain.append(rc)
             if ep is not None:
                 e2e_pp.append(ep)
             if _solved(o) and _solved(f) and o and f and o.eulj is not None and f.eulj is not None:
@@ -313,12 +334,19 @@ def report(rows: list[Row]) -> dict[str, object]:
             "pp_solved": sum(_solved(r.runs.get("pp")) for r in srows),
             "search_speedup_vs_pyperplan_min": min(pp_ratios) if pp_ratios else None,
             "search_speedup_vs_pyperplan_gmean": gmean(pp_ratios),
+            "search_speedup_vs_pyperplan_min_pp_over_0.1s": (
+                min(pp_ratios_big) if pp_ratios_big else None
+            ),
+            "search_speedup_vs_pyperplan_gmean_pp_over_0.1s": gmean(pp_ratios_big),
+            "tasks_pp_over_0.1s": len(pp_ratios_big),
             "search_ratio_vs_fd_gmean": gmean(fd_ratios),
             "search_ratio_vs_fd_max_fd_over_0.1s": max(fd_ratios_big) if fd_ratios_big else None,
             "search_ratio_vs_fd_gmean_fd_over_0.1s": gmean(fd_ratios_big),
             "search_total_s": sums,
             "e2e_speedup_vs_fd_gmean": gmean(e2e_fd),
             "e2e_speedup_vs_fd_min": min(e2e_fd) if e2e_fd else None,
+            "e2e_speedup_vs_fd_gmean_in_chain": gmean(e2e_fd_chain),
+            "e2e_speedup_vs_fd_min_in_chain": min(e2e_fd_chain) if e2e_fd_chain else None,
             "e2e_speedup_vs_pyperplan_gmean": gmean(e2e_pp),
             "expanded_until_last_jump_excess_max": max(lj_excess) if lj_excess else None,
             "cost_mismatches_vs_fd": mismatches,
@@ -353,6 +381,10 @@ def main(argv: list[str] | None = None) -> int:
             "run `bash ../shared/tools/install-peers .peers`",
             file=sys.stderr,
         )
+    import delta._native as native
+
+    modes = set(native.status().values())
+    print(f"delta planner modules: {', '.join(sorted(modes))}", flush=True)
     suites = set(args.suites.split(","))
     rows: list[Row] = []
     with tempfile.TemporaryDirectory(prefix="delta-bench-") as tmp:
@@ -368,6 +400,9 @@ def main(argv: list[str] | None = None) -> int:
             limit = FULL_LIMIT if r.suite == "full" else args.timeout
             d, p = Path(r.domain), Path(r.problem)
             print(f"[{n}/{len(rows)}] {r.suite}/{r.name}", file=sys.stderr, flush=True)
+            if r.suite == "delta":
+                # in chain order: caches from the previous sub-problems, then cold
+                r.runs["ours_chain"] = run_ours(d, p, limit, cold=False)
             r.runs["ours"] = run_ours(d, p, limit)
             if have_fd:
                 r.runs["fd"] = run_fd(fd_bin, d, p, limit)

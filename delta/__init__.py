@@ -6,6 +6,8 @@ change.  See ``docs/index.md``.
 
 from __future__ import annotations
 
+# First: decides whether the planner's compiled modules or their sources load.
+from delta import _native as _native
 from delta import errors
 from delta.errors import (
     DeltaError,

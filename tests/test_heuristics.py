@@ -11,6 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from delta.errors import UnsupportedFeatureError
 from delta.pddl.model import Atom
 from delta.planning.heuristics import (
     HEURISTICS,
@@ -162,17 +163,18 @@ def test_action_costs_and_shared_operator() -> None:
     assert v["ff"] >= 4
 
 
-def test_non_integer_costs() -> None:
+def test_non_integer_costs_are_refused_by_the_relaxation_heuristics() -> None:
+    # Grounding only produces integer costs; a hand-built task with others gets
+    # a typed error (compiled and pure-Python modules alike), not a wrong value.
     ops = (
         GroundOperator("a", (), (0,), (), (1,), (), 0.5),  # type: ignore[arg-type]
         GroundOperator("b", (), (0,), (), (2,), (), 1.25),  # type: ignore[arg-type]
     )
     t = task(3, (0,), (1, 2), ops)
-    v = values(t)
-    assert v["lmcut"] == pytest.approx(1.75)
-    assert v["hmax"] == pytest.approx(1.25)
-    assert v["ff"] == pytest.approx(1.75)
-    assert v["blind"] == pytest.approx(0.5)
+    for cls in (LMCutHeuristic, HMaxHeuristic, FFHeuristic):
+        with pytest.raises(UnsupportedFeatureError, match=r"\(a\): cost 0\.5 is not"):
+            cls(t)
+    assert BlindHeuristic(t)(t.initial) == pytest.approx(0.5)
 
 
 def test_goal_state_is_zero() -> None:
@@ -199,12 +201,33 @@ def test_zero_cost_operators() -> None:
     assert values(t) == {"lmcut": 3, "hmax": 3, "ff": 3, "blind": 0}
 
 
-def test_negative_preconditions_and_goals_are_ignored() -> None:
-    # 'a' needs f1 false, but f1 is true and nothing deletes it: a real dead end that the
-    # relaxation cannot see; the negative goal is ignored as well.
+def test_negative_conditions_use_complement_facts() -> None:
+    # 'a' needs f1 false, but f1 is true and nothing deletes it: the complement
+    # "f1 is false" has no achiever, so the relaxation sees the dead end.
     t = task(3, (0, 1), (2,), (op("a", (0,), (2,), pre_neg=(1,)),), goal_neg=(0,))
     assert optimal_cost(t, t.initial) == math.inf
-    assert values(t) == {"lmcut": 1, "hmax": 1, "ff": 1, "blind": 1}
+    assert values(t) == {"lmcut": math.inf, "hmax": math.inf, "ff": math.inf, "blind": 1}
+    # Now 'b' (cost 2) deletes f1 first: every estimate must count it, and
+    # the negative goal (f0 false) needs 'c' (cost 3), which deletes f0.
+    ops = (
+        op("a", (0,), (2,), pre_neg=(1,)),
+        op("b", (), (), delete=(1,), cost=2),
+        op("c", (2,), (), delete=(0,), cost=3),
+    )
+    t = task(3, (0, 1), (2,), ops, goal_neg=(0,))
+    assert optimal_cost(t, t.initial) == 6
+    assert values(t) == {"lmcut": 6, "hmax": 6, "ff": 6, "blind": 1}
+
+
+def test_negative_conditions_on_derived_facts_are_dropped() -> None:
+    # f1 is derived from f0; 'a' needs f1 false.  No operator deletes a derived
+    # fact, so its complement is not modelled and the relaxation ignores it.
+    ax = GroundAxiom(1, (0,), (), 0)
+    ops = (op("a", (), (2,), pre_neg=(1,)), op("d", (0,), (), delete=(0,), cost=2))
+    t = task(3, (0,), (2,), ops, axioms=(ax,), derived=(1,))
+    assert optimal_cost(t, t.initial) == 3
+    v = values(t)
+    assert v["lmcut"] == v["hmax"] == v["ff"] == 1
 
 
 def test_conditional_effects_share_the_operator_cost() -> None:
@@ -526,39 +549,32 @@ def test_lmcut_admissible_on_ipc_states(ipc_dir: Path) -> None:
             assert hmax(s) <= lm(s) <= optimal_cost(t, s)
 
 
-@pytest.fixture
-def checked_rounds(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Make LM-cut verify every round against from-scratch h^max and a forward-walk cut."""
-    from delta.planning.heuristics import lmcut
-
-    monkeypatch.setattr(lmcut, "_CHECK_ROUNDS", True)
-
-
-_CHECKED = [HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
+_CHECKED = [HealthCheck.too_slow]
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=_CHECKED)
 @given(st.booleans().flatmap(strips_tasks))
 def test_every_round_matches_a_from_scratch_computation(
-    checked_rounds: None, t: GroundTask
+    t: GroundTask,
 ) -> None:
     for tb in (True, False):
-        h = LMCutHeuristic(t, tie_breaking=tb)
+        h = LMCutHeuristic(t, tie_breaking=tb, verify=True)
+        plain = LMCutHeuristic(t, tie_breaking=tb)
         for s in reachable_states(t, 8):
-            h(s)
+            assert h(s) == plain(s)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=_CHECKED)
 @given(random_tasks())
 def test_every_round_is_checked_with_axioms_and_conditional_effects(
-    checked_rounds: None, t: GroundTask
+    t: GroundTask,
 ) -> None:
-    h = LMCutHeuristic(t)
+    h = LMCutHeuristic(t, verify=True)
     for s in reachable_states(t, 8):
         h(s)
 
 
-def test_every_round_is_checked_on_ipc_states(checked_rounds: None, ipc_dir: Path) -> None:
+def test_every_round_is_checked_on_ipc_states(ipc_dir: Path) -> None:
     from delta.pddl import parse_domain, parse_problem
     from delta.planning import ground
 
@@ -570,6 +586,44 @@ def test_every_round_is_checked_on_ipc_states(checked_rounds: None, ipc_dir: Pat
     ):
         domain = parse_domain(ipc_dir / dom)
         t = ground(domain, parse_problem(ipc_dir / prob, domain))
-        h = LMCutHeuristic(t)
+        h = LMCutHeuristic(t, verify=True)
         for s in reachable_states(t, 40):
             h(s)
+        assert h.rounds_verified > 40
+
+
+def test_round_verification_catches_a_wrong_cut() -> None:
+    from delta.planning.heuristics._relaxed import RelaxedTask
+    from delta.planning.heuristics.lmcut import _check_round
+
+    t = task(3, (0,), (2,), (op("a", (0,), (1,)), op("b", (1,), (2,))))
+    h = LMCutHeuristic(t, verify=True)
+    assert h(t.initial) == 2 and h.rounds_verified == 2
+    rt = RelaxedTask(t)
+    with pytest.raises(AssertionError, match="h\\^max"):
+        # nothing computed yet: every value is wrong
+        n = rt.num_facts
+        _check_round(
+            rt,
+            [0, rt.artificial_pre],
+            rt.base_cost[:],
+            [0] * n,
+            [-1] * rt.num_ops,
+            [[] for _ in range(n)],
+            [0] * n,
+            1,
+            [],
+        )
+
+
+def test_long_chains_reset_the_round_marks() -> None:
+    # 300 rounds in one evaluation: the zone marks are reset past 250 stamps
+    # (to keep them small ints); every round is verified and values stay exact.
+    n = 301
+    ops = tuple(op(f"s{i}", (i,), (i + 1,)) for i in range(n - 1))
+    t = task(n, (0,), (n - 1,), ops)
+    h = LMCutHeuristic(t, verify=True)
+    assert h(t.initial) == n - 1
+    assert h(t.initial) == n - 1
+    assert h.rounds_verified == 2 * (n - 1)
+    assert h(mask_of((150,))) == n - 1 - 150

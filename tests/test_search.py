@@ -5,6 +5,7 @@ from __future__ import annotations
 import heapq
 import math
 import random
+import signal
 import time
 from collections.abc import Callable
 
@@ -282,12 +283,18 @@ def test_gbfs_follows_heuristic_and_returns_valid_plan() -> None:
 
 
 def _counter_task(bits: int) -> GroundTask:
-    """A binary counter with an unreachable goal: 2**bits states."""
+    """A binary counter with an unreachable goal: 2**bits states.
+
+    The goal fact ``bits`` is added by an operator that needs every bit and
+    fact ``bits + 1``, which nothing adds; so every counter operator matters
+    for the goal (the searches skip operators that cannot).
+    """
     ops = []
     for i in range(bits):
         # set bit i, clear all lower bits, when lower bits are all set and bit i is clear
         ops.append(op(f"inc{i}", list(range(i)), [i], list(range(i)), neg=(i,)))
-    return make_task(bits + 1, [], [bits], ops)
+    ops.append(op("done", [*range(bits), bits + 1], [bits], []))
+    return make_task(bits + 2, [], [bits], ops)
 
 
 def test_time_limit_stops_cleanly() -> None:
@@ -423,3 +430,52 @@ def test_pruning_hook_filters_expanded_operators() -> None:
     # pruning everything away makes the task unsolvable for the search
     assert astar(task, pruning=lambda s, app: []).status is SearchStatus.UNSOLVABLE
     assert gbfs(task, lambda s: 0, pruning=no_jump).solved
+
+
+def test_facts_and_operators_that_cannot_matter_are_ignored() -> None:
+    # Goal f0 needs 'a' (pre f1), and f1 comes from 'b'.  'toggle_on/off' flip
+    # f5, which nothing reads; 'noise' needs f5 and only adds f6 (never read).
+    core = [op("a", [1], [0], []), op("b", [], [1], [], cost=2)]
+    noise = [
+        op("toggle_on", [], [5], []),
+        op("toggle_off", [5], [], [5]),
+        op("noise", [5], [6], []),
+    ]
+    plain = astar(make_task(7, [], [0], core))
+    noisy = astar(make_task(7, [], [0], core + noise))
+    assert plain.solved and noisy.solved
+    assert noisy.cost == plain.cost == 3
+    # the noise operators are never applied, so no extra states appear
+    assert noisy.generated == plain.generated and noisy.expanded == plain.expanded
+    assert [o.action for o in noisy.operators or ()] == ["b", "a"]
+    # with f5 true initially the states differ only in f5: merged all the same
+    started = astar(make_task(7, [5], [0], core + noise))
+    assert started.expanded == plain.expanded and started.cost == 3
+    g = gbfs(make_task(7, [5], [0], core + noise), lambda s: 0)
+    assert g.solved and g.expanded == gbfs(make_task(7, [], [0], core), lambda s: 0).expanded
+
+
+@pytest.mark.skipif(not hasattr(signal, "setitimer"), reason="needs POSIX interval timers")
+def test_signal_handlers_interrupt_a_long_search() -> None:
+    # Ctrl-C, SIGALRM or SIGXCPU must stop a search at once, also when the
+    # search module is compiled (compiled loops run no bytecode otherwise).
+    class Stop(Exception):
+        pass
+
+    def handler(signum: int, frame: object) -> None:
+        raise Stop
+
+    task = _counter_task(40)
+    old = signal.signal(signal.SIGALRM, handler)
+    t0 = time.perf_counter()
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.2)
+        with pytest.raises(Stop):
+            astar(task, time_limit=30)
+        with pytest.raises(Stop):
+            signal.setitimer(signal.ITIMER_REAL, 0.2)
+            gbfs(task, lambda s: 0, time_limit=30)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    assert time.perf_counter() - t0 < 5.0

@@ -7,11 +7,19 @@ only.  Facts of static relations are loaded first and never trigger rules;
 every fluent fact is queued once and, when popped, joined with the facts
 known so far through a per-(rule, body position) plan whose atom order was
 chosen greedily (bound arguments first, then small relations).
+
+Each plan is compiled once into a chain of closures (one per step, bound to
+the relation and index objects), which enumerate the same bindings in the
+same order as the interpreter :meth:`Engine.join`.  Plans are memoised across
+engines by rule and relation sizes (:data:`PLAN_CACHE_SIZE` entries), so a
+chain of sub-problems that reuses its rules also reuses their plans.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import contextlib
+import operator
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,6 +57,24 @@ class Rule:
 
 Step = tuple[Any, ...]
 
+#: Most join plans kept across engines (rules reused for a chain of sub-problems).
+PLAN_CACHE_SIZE = 4096
+_plan_cache: dict[tuple[int, int, tuple[int, ...]], tuple[Rule, tuple[Step, ...]]] = {}
+_JoinFn = Callable[[list[Any], list[Args]], None]
+
+
+def make_room(cache: dict[Any, Any], limit: int) -> None:
+    """Drop the oldest entries of ``cache`` until one more fits under ``limit``.
+
+    Tolerates other threads using the cache at the same time (it may then
+    stay a few entries over the limit until the next call).
+    """
+    for _ in range(8):
+        if len(cache) < limit:
+            return
+        with contextlib.suppress(KeyError, RuntimeError, StopIteration):
+            del cache[next(iter(cache))]
+
 
 class Engine:
     """Relations, indexes and the fixpoint loop."""
@@ -61,6 +87,9 @@ class Engine:
         self.queue: list[tuple[str, Args]] = []
         self.triggers: dict[str, list[tuple[Rule, RuleAtom, tuple[Step, ...]]]] = {}
         self.start: list[tuple[Rule, tuple[Step, ...]]] = []
+        self._adders: dict[str, Callable[[Args], None]] = {}
+        self._trigger_fns: dict[str, list[Callable[[Args], None]]] = {}
+        self._start_fns: list[Callable[[Args], None]] = []
 
     # -- facts -------------------------------------------------------------
 
@@ -108,72 +137,412 @@ class Engine:
         n = len(self.lst.get(pred, ()))
         return n + 1000 if pred in self.fluent else n
 
+    def _estimates(self, atoms: Sequence[RuleAtom]) -> list[int]:
+        """:meth:`_estimate` of every atom's relation."""
+        lst = self.lst
+        fluent = self.fluent
+        return [
+            len(lst.get(a.predicate, ())) + (1000 if a.predicate in fluent else 0) for a in atoms
+        ]
+
     def plan(self, rule: Rule, atoms: Sequence[RuleAtom], bound: Iterable[int]) -> tuple[Step, ...]:
-        """A join order for ``atoms`` given the already bound slots."""
-        bound_set = {i for i, c in enumerate(rule.template) if c is not None}
-        bound_set.update(bound)
-        remaining = list(atoms)
+        """A join order for ``atoms`` given the already bound slots.
+
+        Greedy: repeatedly take the first remaining atom minimising (has a free
+        slot, has no bound slot, estimated size, -number of bound positions);
+        inequalities and negated atoms are checked as soon as their slots are
+        bound.
+        """
+        return self._plan(rule, atoms, bound, self._estimates(atoms))
+
+    def _plan(
+        self,
+        rule: Rule,
+        atoms: Sequence[RuleAtom],
+        bound: Iterable[int],
+        estimates: list[int],
+    ) -> tuple[Step, ...]:
+        """:meth:`plan` with the size estimates of ``atoms`` given (they do not change)."""
+        bound_set = set(bound)
+        for i, c in enumerate(rule.template):
+            if c is not None:
+                bound_set.add(i)
         steps: list[Step] = []
         pending_neq = list(rule.distinct)
         pending_not = list(rule.not_in)
+        if pending_neq or pending_not:
+            self._flush(steps, bound_set, pending_neq, pending_not)
+        # Keep the number of bound argument positions of every atom up to date.
+        remaining = list(atoms)
+        sizes: list[int] = []
+        nbound: list[int] = []
+        occurs: dict[int, list[int]] = {}
+        rel = self.rel
+        indexes = self.indexes
+        for j, a in enumerate(remaining):
+            sizes.append(len(a.slots))
+            nb = 0
+            for s in a.slots:
+                if s in bound_set:
+                    nb += 1
+                occ = occurs.get(s)
+                if occ is None:
+                    occurs[s] = [j]
+                else:
+                    occ.append(j)
+            nbound.append(nb)
+        # The key (has a free slot, has no bound slot, estimate, -bound positions) as
+        # one int: ((free * 2 + unbound) * E + estimate) * S + (S - 1 - bound), with E
+        # and S above every estimate and arity, so ints order like the key tuples.
+        big_e = max(estimates, default=0) + 1
+        big_s = max(sizes, default=0) + 1
 
-        def flush() -> None:
-            for pair in list(pending_neq):
-                if pair[0] in bound_set and pair[1] in bound_set:
-                    steps.append((_NEQ, pair[0], pair[1]))
-                    pending_neq.remove(pair)
-            for atom in list(pending_not):
-                if all(s in bound_set for s in atom.slots):
-                    steps.append((_NOTIN, atom.predicate, atom.slots))
-                    self.ensure(atom.predicate)
-                    pending_not.remove(atom)
+        def rank_of(j: int) -> int:
+            nb = nbound[j]
+            flags = (nb != sizes[j]) * 2 + (nb == 0)
+            return (flags * big_e + estimates[j]) * big_s + (big_s - 1 - nb)
 
-        flush()
-        while remaining:
-
-            def key(a: RuleAtom) -> tuple[int, int, int, int]:
-                nb = sum(1 for s in a.slots if s in bound_set)
-                nfree = len(a.slots) - nb
-                return (nfree != 0, nb == 0, self._estimate(a.predicate), -nb)
-
-            best = min(remaining, key=key)
-            remaining.remove(best)
-            if all(s in bound_set for s in best.slots):
-                steps.append((_MEMBER, best.predicate, best.slots))
-                self.ensure(best.predicate)
+        rank = [rank_of(j) for j in range(len(remaining))]
+        alive = list(range(len(remaining)))
+        while alive:
+            best_j = min(alive, key=rank.__getitem__)  # the first minimum, as with tuples
+            alive.remove(best_j)
+            best = remaining[best_j]
+            slots = best.slots
+            pred = best.predicate
+            if nbound[best_j] == sizes[best_j]:
+                steps.append((_MEMBER, pred, slots))
+                if pred not in rel:
+                    self.ensure(pred)
             else:
-                positions = tuple(i for i, s in enumerate(best.slots) if s in bound_set)
-                key_slots = tuple(best.slots[i] for i in positions)
+                positions_l: list[int] = []
                 binds: list[tuple[int, int]] = []
                 checks: list[tuple[int, int]] = []
                 seen: set[int] = set()
-                for i, s in enumerate(best.slots):
+                for i, s in enumerate(slots):
                     if s in bound_set:
-                        continue
-                    if s in seen:
+                        positions_l.append(i)
+                    elif s in seen:
                         checks.append((i, s))
                     else:
                         binds.append((i, s))
                         seen.add(s)
-                self._index(best.predicate, positions)
-                steps.append(
-                    (_LOOK, best.predicate, positions, key_slots, tuple(binds), tuple(checks))
-                )
+                positions = tuple(positions_l)
+                key_slots = tuple([slots[i] for i in positions_l])
+                per = indexes.get(pred)
+                if per is None or positions not in per or pred not in rel:
+                    self._index(pred, positions)
+                steps.append((_LOOK, pred, positions, key_slots, tuple(binds), tuple(checks)))
                 bound_set.update(seen)
-            flush()
+                for s in seen:
+                    for j in occurs[s]:
+                        nbound[j] += 1
+                        rank[j] = rank_of(j)
+            if pending_neq or pending_not:
+                self._flush(steps, bound_set, pending_neq, pending_not)
         return tuple(steps)
+
+    def _flush(
+        self,
+        steps: list[Step],
+        bound_set: set[int],
+        pending_neq: list[tuple[int, int]],
+        pending_not: list[RuleAtom],
+    ) -> None:
+        """Append the inequality and negated-atom checks whose slots are all bound."""
+        for pair in list(pending_neq):
+            if pair[0] in bound_set and pair[1] in bound_set:
+                steps.append((_NEQ, pair[0], pair[1]))
+                pending_neq.remove(pair)
+        for atom in list(pending_not):
+            if all(s in bound_set for s in atom.slots):
+                steps.append((_NOTIN, atom.predicate, atom.slots))
+                self.ensure(atom.predicate)
+                pending_not.remove(atom)
+
+    def _cached_plan(self, rule: Rule, i: int) -> tuple[Step, ...]:
+        """:meth:`plan` for ``rule`` triggered by body atom ``i`` (-1: no trigger), memoised.
+
+        A plan depends on the rule and the size estimates of its relations
+        only; a memoised plan is replayed with the side effects of planning
+        (the relations and indexes its steps use).
+        """
+        if i < 0:
+            atoms = rule.body
+            bound: tuple[int, ...] = ()
+        else:
+            atoms = rule.body[:i] + rule.body[i + 1 :]
+            bound = rule.body[i].slots
+        estimates = self._estimates(atoms)
+        key = (id(rule), i, tuple(estimates))
+        got = _plan_cache.get(key)
+        if got is not None and got[0] is rule:
+            steps = got[1]
+            for step in steps:
+                if step[0] == _LOOK:
+                    self._index(step[1], step[2])
+                elif step[0] != _NEQ:
+                    self.ensure(step[1])
+            return steps
+        steps = self._plan(rule, atoms, bound, estimates)
+        make_room(_plan_cache, PLAN_CACHE_SIZE)
+        _plan_cache[key] = (rule, steps)
+        return steps
 
     def add_rule(self, rule: Rule) -> None:
         """Compile trigger plans for ``rule`` (call before :meth:`run`)."""
         fluent_positions = [i for i, a in enumerate(rule.body) if a.predicate in self.fluent]
         if not fluent_positions:
-            self.start.append((rule, self.plan(rule, rule.body, ())))
+            steps = self._cached_plan(rule, -1)
+            self.start.append((rule, steps))
+            self._start_fns.append(self._compile_fire(rule, None, steps))
             return
         for i in fluent_positions:
             trigger = rule.body[i]
-            others = rule.body[:i] + rule.body[i + 1 :]
-            plan = self.plan(rule, others, trigger.slots)
+            plan = self._cached_plan(rule, i)
             self.triggers.setdefault(trigger.predicate, []).append((rule, trigger, plan))
+            self._trigger_fns.setdefault(trigger.predicate, []).append(
+                self._compile_fire(rule, trigger, plan)
+            )
+
+    # -- compilation ---------------------------------------------------------
+    #
+    # A plan is compiled into a chain of closures, one per step, each calling
+    # the next; the last one appends the head tuple.  They capture the index,
+    # list and set objects of the relations (which are never replaced), and
+    # enumerate exactly the bindings :meth:`_join` enumerates, in the same
+    # order.
+
+    def _adder(self, pred: str) -> Callable[[Args], None]:
+        """A function adding facts of ``pred`` (what :meth:`add` does, pre-resolved)."""
+        got = self._adders.get(pred)
+        if got is not None:
+            return got
+        rel = self.ensure(pred)
+        lst = self.lst[pred]
+        per = self.indexes.setdefault(pred, {})
+        queue = self.queue
+        fluent = pred in self.fluent
+
+        def add(args: Args) -> None:
+            if args in rel:
+                return
+            rel.add(args)
+            lst.append(args)
+            if per:
+                for positions, index in per.items():
+                    key = tuple([args[p] for p in positions])
+                    bucket = index.get(key)
+                    if bucket is None:
+                        index[key] = [args]
+                    else:
+                        bucket.append(args)
+            if fluent:
+                queue.append((pred, args))
+
+        self._adders[pred] = add
+        return add
+
+    def _compile_steps(self, steps: tuple[Step, ...], head: tuple[int, ...]) -> _JoinFn:
+        """A function ``(binding, out)`` appending the head tuple of every complete join."""
+        nxt: _JoinFn
+        if not head:
+
+            def nxt(b: list[Any], out: list[Args]) -> None:
+                out.append(())
+
+        elif len(head) == 1:
+            h0 = head[0]
+
+            def nxt(b: list[Any], out: list[Args]) -> None:
+                out.append((b[h0],))
+
+        elif len(head) == 2:
+            h0, h1 = head
+
+            def nxt(b: list[Any], out: list[Args]) -> None:
+                out.append((b[h0], b[h1]))
+
+        elif len(head) == 3:
+            h0, h1, h2 = head
+
+            def nxt(b: list[Any], out: list[Args]) -> None:
+                out.append((b[h0], b[h1], b[h2]))
+
+        else:
+
+            def nxt(b: list[Any], out: list[Args]) -> None:
+                out.append(tuple([b[s] for s in head]))
+
+        for step in reversed(steps):
+            nxt = self._compile_step(step, nxt)
+        return nxt
+
+    def _compile_step(self, step: Step, nxt: _JoinFn) -> _JoinFn:
+        kind = step[0]
+        f: _JoinFn
+        if kind == _LOOK:
+            _, pred, positions, key_slots, binds, checks = step
+            if not positions:
+                lst = self.lst[pred]
+                if len(binds) == 1 and not checks:
+                    ((p0, s0),) = binds
+
+                    def f(b: list[Any], out: list[Args]) -> None:
+                        for t in lst:
+                            b[s0] = t[p0]
+                            nxt(b, out)
+
+                    return f
+
+                def f(b: list[Any], out: list[Args]) -> None:
+                    for t in lst:
+                        for p, s in binds:
+                            b[s] = t[p]
+                        if checks and any(t[p] != b[s] for p, s in checks):
+                            continue
+                        nxt(b, out)
+
+                return f
+            index = self.indexes[pred][positions]
+            if len(key_slots) == 1 and len(binds) == 1 and not checks:
+                (k0,) = key_slots
+                ((p0, s0),) = binds
+
+                def f(b: list[Any], out: list[Args]) -> None:
+                    bucket = index.get((b[k0],))
+                    if bucket:
+                        for t in bucket:
+                            b[s0] = t[p0]
+                            nxt(b, out)
+
+                return f
+
+            def f(b: list[Any], out: list[Args]) -> None:
+                bucket = index.get(tuple([b[s] for s in key_slots]))
+                if bucket:
+                    for t in bucket:
+                        for p, s in binds:
+                            b[s] = t[p]
+                        if checks and any(t[p] != b[s] for p, s in checks):
+                            continue
+                        nxt(b, out)
+
+            return f
+        if kind == _NEQ:
+            _, x, y = step
+
+            def f(b: list[Any], out: list[Args]) -> None:
+                if b[x] != b[y]:
+                    nxt(b, out)
+
+            return f
+        rel = self.rel[step[1]]
+        slots = step[2]
+        if kind == _MEMBER:
+            if len(slots) == 1:
+                (m0,) = slots
+
+                def f(b: list[Any], out: list[Args]) -> None:
+                    if (b[m0],) in rel:
+                        nxt(b, out)
+
+                return f
+            if len(slots) == 2:
+                m0, m1 = slots
+
+                def f(b: list[Any], out: list[Args]) -> None:
+                    if (b[m0], b[m1]) in rel:
+                        nxt(b, out)
+
+                return f
+
+            def f(b: list[Any], out: list[Args]) -> None:
+                if tuple([b[s] for s in slots]) in rel:
+                    nxt(b, out)
+
+            return f
+
+        def not_in(b: list[Any], out: list[Args]) -> None:
+            if tuple([b[s] for s in slots]) not in rel:
+                nxt(b, out)
+
+        return not_in
+
+    def _compile_fire(
+        self, rule: Rule, trigger: RuleAtom | None, steps: tuple[Step, ...]
+    ) -> Callable[[Args], None]:
+        """A function firing ``rule`` for one new fact of ``trigger`` (``()`` for start rules)."""
+        add = self._adder(rule.head.predicate)
+        template = list(rule.template)
+        tslots = trigger.slots if trigger is not None else ()
+        plain = len(set(tslots)) == len(tslots) and all(template[s] is None for s in tslots)
+        head = rule.head.slots
+        if not steps and plain:
+            # A projection: the head is read off the trigger fact (and constants).
+            where = {s: p for p, s in enumerate(tslots)}
+            if all(s in where or template[s] is not None for s in head):
+                if all(s in where for s in head):
+                    picks = [where[s] for s in head]
+                    if picks == list(range(len(tslots))):
+
+                        def fire(args: Args) -> None:
+                            add(args)
+
+                        return fire
+                    if len(picks) == 1:
+                        (q0,) = picks
+
+                        def fire(args: Args) -> None:
+                            add((args[q0],))
+
+                        return fire
+                    if len(picks) >= 2:
+                        pick = operator.itemgetter(*picks)
+
+                        def fire(args: Args) -> None:
+                            add(pick(args))
+
+                        return fire
+                parts: list[tuple[int, str]] = []
+                for s in head:
+                    c = template[s]
+                    parts.append((where[s], "") if s in where or c is None else (-1, c))
+
+                def fire(args: Args) -> None:
+                    add(tuple([args[p] if p >= 0 else c for p, c in parts]))
+
+                return fire
+        join = self._compile_steps(steps, head)
+        pairs = tuple(enumerate(tslots))
+
+        if plain:
+
+            def fire(args: Args) -> None:
+                b = template[:]
+                for p, s in pairs:
+                    b[s] = args[p]
+                out: list[Args] = []
+                join(b, out)
+                for h in out:
+                    add(h)
+
+            return fire
+
+        def fire_checked(args: Args) -> None:
+            b = template[:]
+            for p, s in pairs:
+                v = b[s]
+                if v is None:
+                    b[s] = args[p]
+                elif v != args[p]:
+                    return
+            out: list[Args] = []
+            join(b, out)
+            for h in out:
+                add(h)
+
+        return fire_checked
 
     # -- evaluation --------------------------------------------------------
 
@@ -229,21 +598,11 @@ class Engine:
 
     def run(self) -> None:
         """Evaluate to the least fixpoint."""
-        for rule, steps in self.start:
-            self._fire(rule, steps, list(rule.template))
+        for fire in self._start_fns:
+            fire(())
         queue = self.queue
-        triggers = self.triggers
+        triggers = self._trigger_fns
         while queue:
             pred, args = queue.pop()
-            for rule, trigger, steps in triggers.get(pred, ()):
-                b = list(rule.template)
-                ok = True
-                for p, s in enumerate(trigger.slots):
-                    v = b[s]
-                    if v is None:
-                        b[s] = args[p]
-                    elif v != args[p]:
-                        ok = False
-                        break
-                if ok:
-                    self._fire(rule, steps, b)
+            for fire in triggers.get(pred, ()):
+                fire(args)

@@ -20,6 +20,10 @@ Steps:
    large), universally quantified effects are expanded over the reachable
    bindings of their condition.
 
+A chain of sub-problems over one domain repeats most of steps 1-3; small
+bounded caches reuse that work without changing any result (see
+:func:`clear_cache`).
+
 How lifted names map to ground ones:
 
 ===========================  =============================================
@@ -39,8 +43,10 @@ complex goal                 operators ``__goal`` adding ``(__goal-achieved)``
 from __future__ import annotations
 
 import itertools
+import operator
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any, NamedTuple
 
 from delta.errors import GroundingError, UnsupportedFeatureError
 from delta.pddl.model import (
@@ -56,24 +62,27 @@ from delta.pddl.model import (
     Problem,
     is_variable,
 )
-from delta.planning._datalog import Engine, Rule, RuleAtom, Step
+from delta.planning._datalog import Engine, Rule, RuleAtom, Step, _plan_cache, make_room
 from delta.planning.normalize import (
     TYPE_PREFIX,
     NormalAction,
+    NormalAxiom,
     NormalTask,
     SimpleEffect,
     is_literal,
     normalize,
 )
+from delta.planning.normalize import _clear_cache as _clear_normalize_cache
 from delta.planning.task import (
     GroundAxiom,
     GroundConditionalEffect,
     GroundingStats,
     GroundOperator,
     GroundTask,
+    _new_ground_operator,
 )
 
-__all__ = ["GroundingStats", "ground"]
+__all__ = ["GroundingStats", "clear_cache", "ground"]
 
 #: Largest number of ground DNF clauses of a residual formula before auxiliary facts are used.
 GROUND_DNF_LIMIT = 64
@@ -85,6 +94,79 @@ def _parts(f: Formula) -> tuple[Formula, ...]:
     if isinstance(f, And):
         return f.parts
     return (f,)
+
+
+_Getter = Callable[[tuple[str, ...]], tuple[str, ...]]
+
+
+def _empty_args(values: tuple[str, ...]) -> tuple[str, ...]:
+    return ()
+
+
+def _getter(slots: list[int]) -> _Getter:
+    """A function picking ``slots`` of a binding tuple, as a tuple."""
+    if not slots:
+        return _empty_args
+    if len(slots) == 1:
+        i = slots[0]
+        return lambda values: (values[i],)
+    get: _Getter = operator.itemgetter(*slots)
+    return get
+
+
+class _ActionPlan(NamedTuple):
+    """The precompiled instantiation data of one :class:`NormalAction`."""
+
+    names: list[str]
+    consts: tuple[str, ...]
+    checks: tuple[tuple[int, _Getter, bool, set[tuple[str, ...]]], ...]
+    fluents: tuple[tuple[dict[tuple[str, ...], int], _Getter, bool], ...]
+    fluent_preds: tuple[str, ...]
+    residual: list[Formula]
+    simple: tuple[tuple[dict[tuple[str, ...], int], _Getter, bool], ...]
+    simple_preds: tuple[str, ...]
+    complex_effects: list[SimpleEffect]
+    args_of: _Getter
+    args_injective: bool
+    """True if distinct bindings always give distinct plan arguments."""
+    args_are_binding: bool
+    """True if the plan arguments are the binding tuple itself."""
+    fixed_cost: int | None
+
+
+class _CachedRules(NamedTuple):
+    """Reachability rules built for one tuple of normalised schemas."""
+
+    actions: tuple[NormalAction, ...]
+    axioms: tuple[NormalAxiom, ...]
+    predicates: frozenset[str]
+    type_parents: tuple[tuple[str, str], ...]
+    derived: frozenset[str]
+    rules: tuple[Rule, ...]
+    loads: tuple[str, ...]
+    """The static predicates loaded while building the rules, in order."""
+
+
+class _CachedOps(NamedTuple):
+    """The operators built for one plain action schema (no deduplication needed)."""
+
+    actions: tuple[NormalAction, ...]
+    act: NormalAction
+    facts: tuple[Atom, ...]
+    bindings: frozenset[tuple[str, ...]]
+    ops: tuple[GroundOperator, ...]
+
+
+#: Most action schemas whose operators are kept.
+OPS_CACHE_SIZE = 256
+#: Most operators kept for one schema (larger groundings are not cached, so the
+#: cache never holds on to the operators of a big task).
+OPS_CACHE_MAX_OPERATORS = 4096
+_ops_cache: dict[int, _CachedOps] = {}
+
+#: Most schema tuples whose reachability rules are kept.
+RULES_CACHE_SIZE = 16
+_rules_cache: dict[int, _CachedRules] = {}
 
 
 class _Slots:
@@ -163,6 +245,7 @@ class _Grounder:
         self.engine = Engine(fluent | set(self.act_pred) | set(self.ax_pred))
         self.fact_ids: dict[Atom, int] = {}
         self.ids: dict[tuple[str, tuple[str, ...]], int] = {}
+        self.by_pred: dict[str, dict[tuple[str, ...], int]] = {}
         self.compiled_parts: dict[
             int,
             tuple[
@@ -176,6 +259,9 @@ class _Grounder:
         self.layer_of: dict[int, int] = {}
         self.aux_memo: dict[object, int] = {}
         self.strata = _strata(task)
+        self.loads: list[str] | None = None
+        self.n_assigned = 0
+        """Number of facts numbered by :meth:`assign_facts` (in (predicate, args) order)."""
 
     # -- helpers ------------------------------------------------------------
 
@@ -196,6 +282,8 @@ class _Grounder:
         return pred not in self.fluent_preds
 
     def load_static(self, pred: str) -> None:
+        if self.loads is not None:
+            self.loads.append(pred)
         eng = self.engine
         if pred in eng.rel:
             return
@@ -233,12 +321,52 @@ class _Grounder:
 
     def build_rules(self) -> None:
         eng = self.engine
-        for p in self.task.predicates:
+        task = self.task
+        for p in task.predicates:
             if self.is_static(p):
                 eng.ensure(p)
-        for atom in sorted(self.task.init, key=lambda a: (a.predicate, a.args)):
+        init = sorted(task.init, key=lambda a: (a.predicate, a.args))
+        for atom in init:
             if self.is_static(atom.predicate):
                 eng.add(atom.predicate, atom.args)
+        # The rules depend on the schemas only; normalize() hands out the same schema
+        # tuples for a chain of sub-problems, so they are reused (with the static
+        # relations they load, replayed in the same order).
+        key = id(task.actions)
+        cached = _rules_cache.get(key)
+        if (
+            cached is not None
+            and cached.actions is task.actions
+            and cached.axioms is task.axioms
+            and cached.predicates == task.predicates
+            and cached.type_parents == task.type_parents
+            and cached.derived == task.derived
+        ):
+            for pred in cached.loads:
+                self.load_static(pred)
+            rules: Sequence[Rule] = cached.rules
+        else:
+            self.loads = []
+            rules = self._make_rules()
+            make_room(_rules_cache, RULES_CACHE_SIZE)
+            _rules_cache[key] = _CachedRules(
+                task.actions,
+                task.axioms,
+                task.predicates,
+                task.type_parents,
+                task.derived,
+                tuple(rules),
+                tuple(self.loads),
+            )
+            self.loads = None
+        for r in rules:
+            eng.add_rule(r)
+        for atom in init:
+            if not self.is_static(atom.predicate) and atom.predicate not in task.derived:
+                eng.add(atom.predicate, atom.args)
+
+    def _make_rules(self) -> list[Rule]:
+        """The reachability rules of the actions, their add effects and the axioms."""
         rules: list[Rule] = []
         for k, act in enumerate(self.task.actions):
             slots = _Slots()
@@ -276,11 +404,7 @@ class _Grounder:
                     hhead, (RuleAtom(self.ax_pred[k], tuple(hparams)),), (), (), tuple(hs.template)
                 )
             )
-        for r in rules:
-            eng.add_rule(r)
-        for atom in sorted(self.task.init, key=lambda a: (a.predicate, a.args)):
-            if not self.is_static(atom.predicate) and atom.predicate not in self.task.derived:
-                eng.add(atom.predicate, atom.args)
+        return rules
 
     # -- facts --------------------------------------------------------------
 
@@ -292,7 +416,9 @@ class _Grounder:
         atoms.sort(key=lambda a: (a.predicate, a.args))
         for a in atoms:
             self.fact_ids[a] = self.ids[(a.predicate, a.args)] = len(self.facts)
+            self.of_pred(a.predicate)[a.args] = len(self.facts)
             self.facts.append(a)
+        self.n_assigned = len(self.facts)
         for a in atoms:
             if a.predicate in self.task.derived:
                 self.layer_of[self.fact_ids[a]] = self.strata[a.predicate]
@@ -301,8 +427,16 @@ class _Grounder:
         i = self.fact_ids.get(atom)
         if i is None:
             i = self.fact_ids[atom] = self.ids[(atom.predicate, atom.args)] = len(self.facts)
+            self.of_pred(atom.predicate)[atom.args] = i
             self.facts.append(atom)
         return i
+
+    def of_pred(self, pred: str) -> dict[tuple[str, ...], int]:
+        """The fact ids of the atoms of ``pred``, by arguments (kept in sync with ``ids``)."""
+        got = self.by_pred.get(pred)
+        if got is None:
+            got = self.by_pred[pred] = {}
+        return got
 
     # -- ground formulas ----------------------------------------------------
 
@@ -577,46 +711,184 @@ class _Grounder:
             )
         return int(total)
 
+    def _action_plan(self, act: NormalAction) -> _ActionPlan:
+        """Precompile the precondition literals and simple effects of ``act`` into slot form.
+
+        A binding is the tuple of the action relation (one value per parameter)
+        extended by the constants the schema mentions; every literal becomes a
+        getter of its argument tuple.  Static literals and inequalities whose
+        variables are all parameters are already enforced by the reachability
+        rule of the action, so they are not checked again.
+        """
+        names = [p.name for p in act.params]
+        index: dict[str, int] = {}
+        for i, n in enumerate(names):
+            index[n] = i  # the last one wins, as in dict(zip(names, values))
+        consts: dict[str, int] = {}
+
+        def slot(t: str) -> int:
+            i = index.get(t)
+            if i is None:
+                i = consts.get(t)
+                if i is None:
+                    i = consts[t] = len(names) + len(consts)
+            return i
+
+        lits, residual = self._compiled(_parts(act.precondition))
+        checks: list[tuple[int, _Getter, bool, set[tuple[str, ...]]]] = []
+        fluents: list[tuple[dict[tuple[str, ...], int], _Getter, bool]] = []
+        fluent_preds: list[str] = []
+        for kind, pred, args, positive, rel in lits:
+            get = _getter([slot(t) for t in args])
+            if kind == 2:
+                fluents.append((self.of_pred(pred), get, positive))
+                fluent_preds.append(pred)
+            elif (kind == 0 and positive) or any(is_variable(t) and t not in index for t in args):
+                checks.append((kind, get, positive, rel))
+        simple: list[tuple[dict[tuple[str, ...], int], _Getter, bool]] = []
+        simple_preds: list[str] = []
+        complex_effects: list[SimpleEffect] = []
+        for eff in act.effects:
+            if eff.vars or _parts(eff.condition):
+                complex_effects.append(eff)
+            else:
+                lit = eff.literal
+                atom = lit if isinstance(lit, Atom) else lit.arg
+                assert isinstance(atom, Atom)
+                simple.append(
+                    (
+                        self.of_pred(atom.predicate),
+                        _getter([slot(t) for t in atom.args]),
+                        isinstance(lit, Atom),
+                    )
+                )
+                simple_preds.append(atom.predicate)
+        arg_slots = [slot(t) for t in act.args]
+        args_of = _getter(arg_slots)
+        if act.name.startswith("__"):
+            fixed_cost: int | None = 0
+        elif not self.task.uses_costs:
+            fixed_cost = 1
+        else:
+            fixed_cost = None
+        return _ActionPlan(
+            names,
+            tuple(consts),
+            tuple(checks),
+            tuple(fluents),
+            tuple(fluent_preds),
+            residual,
+            tuple(simple),
+            tuple(simple_preds),
+            complex_effects,
+            args_of,
+            set(range(len(names))) <= set(arg_slots),
+            not consts and arg_slots == list(range(len(names))),
+            fixed_cost,
+        )
+
     def instantiate_actions(self) -> list[GroundOperator]:
         self.effect_plans: dict[
             tuple[int, int], tuple[Rule, tuple[Step, ...], list[tuple[str, int]]]
         ] = {}
         ops: list[GroundOperator] = []
         seen: set[tuple[object, ...]] = set()
-        for k, act in enumerate(self.task.actions):
-            names = [p.name for p in act.params]
-            pre_parts = _parts(act.precondition)
-            # Unconditional effects without variables take a fast path.
-            simple: list[tuple[str, tuple[str, ...], bool]] = []
-            complex_effects: list[SimpleEffect] = []
-            for eff in act.effects:
-                if eff.vars or _parts(eff.condition):
-                    complex_effects.append(eff)
-                else:
-                    lit = eff.literal
-                    atom = lit if isinstance(lit, Atom) else lit.arg
-                    assert isinstance(atom, Atom)
-                    simple.append((atom.predicate, atom.args, isinstance(lit, Atom)))
+        trivial = [(frozenset[int](), frozenset[int]())]
+        name_count: dict[str, int] = {}
+        for act in self.task.actions:
+            name_count[act.name] = name_count.get(act.name, 0) + 1
+        # Operators of a plain action are a function of its reachable bindings and of
+        # the fact numbering: reuse them when both are as in an earlier grounding of
+        # the same schema (a chain of sub-problems often has the same reachable facts).
+        facts = tuple(self.facts)
+        n_facts = len(facts)
+        schemas = self.task.actions
+        for k, act in enumerate(schemas):
+            bindings = self.engine.rel.get(self.act_pred[k], set())
+            cached = _ops_cache.get(id(act))
+            if (
+                cached is not None
+                and cached.act is act
+                and cached.actions is schemas
+                and len(self.facts) == n_facts
+                and (cached.facts is facts or cached.facts == facts)
+                and cached.bindings == bindings
+            ):
+                ops.extend(cached.ops)
+                facts = cached.facts  # later comparisons are identity checks
+                continue
+            plan = self._action_plan(act)
+            if (
+                not plan.checks
+                and not plan.residual
+                and not plan.complex_effects
+                and plan.fixed_cost is not None
+            ):
+                dedupe = name_count[act.name] > 1 or not plan.args_injective
+                first = len(ops)
+                self._instantiate_simple(
+                    act.name, plan, sorted(bindings), plan.fixed_cost, dedupe, ops, seen
+                )
+                if (
+                    not dedupe
+                    and len(self.facts) == n_facts
+                    and len(ops) - first <= OPS_CACHE_MAX_OPERATORS
+                ):
+                    make_room(_ops_cache, OPS_CACHE_SIZE)
+                    _ops_cache[id(act)] = _CachedOps(
+                        schemas, act, facts, frozenset(bindings), tuple(ops[first:])
+                    )
+                continue
+            names = plan.names
+            consts = plan.consts
+            checks = plan.checks
+            fluents = plan.fluents
+            residual = plan.residual
+            simple = plan.simple
+            complex_effects = plan.complex_effects
+            args_of = plan.args_of
+            fixed_cost = plan.fixed_cost
+            need_binding = bool(residual or complex_effects or fixed_cost is None)
             for tup in sorted(self.engine.rel.get(self.act_pred[k], ())):
-                b = dict(zip(names, tup))
-                res = self.conjunction(pre_parts, b)
-                if res is None:
+                ext = tup + consts if consts else tup
+                ok = True
+                for kind, get, positive, rel in checks:
+                    vals = get(ext)
+                    if kind == 1:
+                        if (vals in rel) != positive:
+                            ok = False
+                            break
+                    elif (vals[0] == vals[1]) != positive:
+                        ok = False
+                        break
+                if not ok:
                     continue
-                pos, neg, residual = res
-                if pos & neg:
+                pos: set[int] = set()
+                neg: set[int] = set()
+                for of_pred, get, positive in fluents:
+                    i = of_pred.get(get(ext))
+                    if i is None:
+                        if positive:
+                            ok = False
+                            break
+                    elif positive:
+                        pos.add(i)
+                    else:
+                        neg.add(i)
+                if not ok or pos & neg:
                     continue
+                b: dict[str, str] = dict(zip(names, tup)) if need_binding else {}
                 if residual:
                     pre_clauses = self.clauses(self.geval(And(tuple(residual)), b))
+                    if not pre_clauses:
+                        continue
                 else:
-                    pre_clauses = [(frozenset(), frozenset())]
-                if not pre_clauses:
-                    continue
+                    pre_clauses = trivial
                 add: set[int] = set()
                 dele: set[int] = set()
                 conds: dict[tuple[frozenset[int], frozenset[int]], tuple[set[int], set[int]]] = {}
-                ids = self.ids
-                for pred, eargs, is_add in simple:
-                    fid = ids.get((pred, tuple([b.get(t, t) for t in eargs])))
+                for of_pred, get, is_add in simple:
+                    fid = of_pred.get(get(ext))
                     if fid is not None:
                         (add if is_add else dele).add(fid)
                     elif is_add:
@@ -624,45 +896,38 @@ class _Grounder:
                             f"internal error: add effect of {act.name!r} not reachable"
                         )
                 for eff in complex_effects:
-                    lit = eff.literal
-                    atom = lit if isinstance(lit, Atom) else lit.arg
-                    assert isinstance(atom, Atom)
-                    cparts = _parts(eff.condition)
-                    for eb in self.effect_bindings(k, eff, act, b):
-                        cres = self.conjunction(cparts, eb)
-                        if cres is None:
-                            continue
-                        cpos, cneg, cresid = cres
-                        if cresid:
-                            cclauses = self.clauses(self.geval(And(tuple(cresid)), eb))
-                            cclauses = [
-                                (frozenset(cpos | p), frozenset(cneg | n)) for p, n in cclauses
-                            ]
-                        else:
-                            cclauses = [(frozenset(cpos), frozenset(cneg))]
-                        fid = self.ids.get(
-                            (atom.predicate, tuple([eb.get(t, t) for t in atom.args]))
+                    self._complex_effect(k, eff, act, b, add, dele, conds)
+                cost = self.cost(act, b) if fixed_cost is None else fixed_cost
+                args = args_of(ext)
+                if not conds and pre_clauses is trivial:
+                    # Fast path of make_operator: no conditional effects, one clause.
+                    dele -= add
+                    add -= pos
+                    dele -= neg
+                    if not add and not dele:
+                        continue
+                    t_pre = tuple(sorted(pos))
+                    t_neg = tuple(sorted(neg))
+                    t_add = tuple(sorted(add))
+                    t_del = tuple(sorted(dele))
+                    key: tuple[object, ...] = (
+                        act.name,
+                        args,
+                        t_pre,
+                        t_neg,
+                        t_add,
+                        t_del,
+                        cost,
+                        (),
+                    )
+                    if key not in seen:
+                        seen.add(key)
+                        ops.append(
+                            _new_ground_operator(act.name, args, t_pre, t_neg, t_add, t_del, cost)
                         )
-                        if fid is None:
-                            if isinstance(lit, Atom):
-                                raise GroundingError(
-                                    f"internal error: add effect of {act.name!r} not reachable"
-                                )
-                            continue
-                        for cp, cn in cclauses:
-                            if cp & cn:
-                                continue
-                            if not cp and not cn:
-                                (add if isinstance(lit, Atom) else dele).add(fid)
-                            else:
-                                entry = conds.setdefault(
-                                    (frozenset(cp), frozenset(cn)), (set(), set())
-                                )
-                                entry[0 if isinstance(lit, Atom) else 1].add(fid)
-                cost = self.cost(act, b)
-                args = tuple(b.get(t, t) for t in act.args)
+                    continue
                 for cp, cn in pre_clauses:
-                    op = self.make_operator(
+                    op: GroundOperator | None = self.make_operator(
                         act.name, args, pos | cp, neg | cn, add, dele, conds, cost
                     )
                     if op is None:
@@ -683,6 +948,203 @@ class _Grounder:
                     ops.append(op)
         ops.sort(key=lambda o: (o.action, o.args))
         return ops
+
+    def _instantiate_simple(
+        self,
+        name: str,
+        plan: _ActionPlan,
+        bindings: list[tuple[str, ...]],
+        cost: int,
+        dedupe: bool,
+        ops: list[GroundOperator],
+        seen: set[tuple[object, ...]],
+    ) -> None:
+        """Operators of an action with only fluent literals and plain effects, column-wise.
+
+        Does what the general loop of :meth:`instantiate_actions` does for such
+        an action, but looks the fact ids of every literal up for all bindings
+        at once.  ``dedupe`` is False when no other action can build an equal
+        operator (unique name, arguments determine the binding).
+        """
+        exts = [t + plan.consts for t in bindings] if plan.consts else bindings
+        n = len(exts)
+        # Columns of fact ids (None for an unreachable atom) with their predicates.
+        pos_lits: list[tuple[str, list[Any]]] = []
+        neg_lits: list[tuple[str, list[Any]]] = []
+        for (of_pred, get, positive), pred in zip(plan.fluents, plan.fluent_preds):
+            col = list(map(of_pred.get, map(get, exts)))
+            (pos_lits if positive else neg_lits).append((pred, col))
+        add_lits: list[tuple[str, list[Any]]] = []
+        del_lits: list[tuple[str, list[Any]]] = []
+        for (of_pred, get, is_add), pred in zip(plan.simple, plan.simple_preds):
+            col = list(map(of_pred.get, map(get, exts)))
+            (add_lits if is_add else del_lits).append((pred, col))
+        empty: list[tuple[Any, ...]] = [()] * n
+        groups = (pos_lits, neg_lits, add_lits, del_lits)
+        if len(self.facts) == self.n_assigned and all(
+            len({p for p, _ in g}) == len(g) for g in groups
+        ):
+            args_col: Iterable[tuple[str, ...]] = (
+                exts if plan.args_are_binding else map(plan.args_of, exts)
+            )
+            self._instantiate_ordered(name, exts, args_col, groups, cost, dedupe, ops, seen)
+            return
+        pos_cols = [c for _, c in pos_lits]
+        neg_cols = [c for _, c in neg_lits]
+        add_cols = [c for _, c in add_lits]
+        del_cols = [c for _, c in del_lits]
+
+        def rows(cols: list[list[Any]]) -> Iterable[tuple[Any, ...]]:
+            return zip(*cols) if cols else empty
+
+        for args, prow, nrow, arow, drow in zip(
+            map(plan.args_of, exts), rows(pos_cols), rows(neg_cols), rows(add_cols), rows(del_cols)
+        ):
+            if None in prow:
+                continue
+            pos: set[int] = set(prow)
+            neg: set[int] = set(nrow)
+            neg.discard(None)
+            if not pos.isdisjoint(neg):
+                continue
+            if None in arow:
+                raise GroundingError(f"internal error: add effect of {name!r} not reachable")
+            add: set[int] = set(arow)
+            dele: set[int] = set(drow)
+            dele.discard(None)
+            dele -= add
+            add -= pos
+            dele -= neg
+            if not add and not dele:
+                continue
+            t_pre: tuple[int, ...] = tuple(sorted(pos))
+            t_neg: tuple[int, ...] = tuple(sorted(neg))
+            t_add: tuple[int, ...] = tuple(sorted(add))
+            t_del: tuple[int, ...] = tuple(sorted(dele))
+            if dedupe:
+                key = (name, args, t_pre, t_neg, t_add, t_del, cost, ())
+                if key in seen:
+                    continue
+                seen.add(key)
+            ops.append(_new_ground_operator(name, args, t_pre, t_neg, t_add, t_del, cost))
+
+    @staticmethod
+    def _instantiate_ordered(
+        name: str,
+        exts: list[tuple[str, ...]],
+        args_col: Iterable[tuple[str, ...]],
+        groups: tuple[list[tuple[str, list[Any]]], ...],
+        cost: int,
+        dedupe: bool,
+        ops: list[GroundOperator],
+        seen: set[tuple[object, ...]],
+    ) -> None:
+        """:meth:`_instantiate_simple` when no predicate occurs twice in a literal group.
+
+        Fact ids are numbered in (predicate, arguments) order, so the ids of
+        literals of distinct predicates sort like the predicate names: with the
+        columns of each group ordered by predicate, every row is already sorted
+        and duplicate-free, and only literals of one predicate in two groups
+        can hold the same fact (those pairs are compared explicitly).
+        """
+        pos_l, neg_l, add_l, del_l = (sorted(g, key=lambda lit: lit[0]) for g in groups)
+
+        def partner(pred: str, other: list[tuple[str, list[Any]]]) -> int:
+            for i, (p, _) in enumerate(other):
+                if p == pred:
+                    return i
+            return -1
+
+        clash = [(i, j) for i, (p, _) in enumerate(pos_l) if (j := partner(p, neg_l)) >= 0]
+        add_vs_pos = [partner(p, pos_l) for p, _ in add_l]
+        del_vs = [(partner(p, add_l), partner(p, neg_l)) for p, _ in del_l]
+        add_partners = any(i >= 0 for i in add_vs_pos)
+        del_partners = any(a >= 0 or g >= 0 for a, g in del_vs)
+        n = len(exts)
+        empty: list[tuple[Any, ...]] = [()] * n
+
+        def rows(cols: list[tuple[str, list[Any]]]) -> Iterable[tuple[Any, ...]]:
+            return zip(*[c for _, c in cols]) if cols else empty
+
+        for args, prow, nrow, arow, drow in zip(
+            args_col, rows(pos_l), rows(neg_l), rows(add_l), rows(del_l)
+        ):
+            if None in prow:
+                continue
+            if clash and any(prow[i] == nrow[j] for i, j in clash):
+                continue
+            if None in arow:
+                raise GroundingError(f"internal error: add effect of {name!r} not reachable")
+            # add -= pre (a precondition fact it adds); delete -= add and -= pre_neg.
+            t_add: tuple[int, ...] = (
+                tuple([v for v, i in zip(arow, add_vs_pos) if i < 0 or v != prow[i]])
+                if add_partners
+                else arow
+            )
+            if del_partners:
+                t_del: tuple[int, ...] = tuple(
+                    [
+                        v
+                        for v, (a, g) in zip(drow, del_vs)
+                        if v is not None and (a < 0 or v != arow[a]) and (g < 0 or v != nrow[g])
+                    ]
+                )
+            elif None in drow:
+                t_del = tuple([v for v in drow if v is not None])
+            else:
+                t_del = drow
+            if not t_add and not t_del:
+                continue
+            t_neg: tuple[int, ...] = (
+                tuple([v for v in nrow if v is not None]) if None in nrow else nrow
+            )
+            if dedupe:
+                key = (name, args, prow, t_neg, t_add, t_del, cost, ())
+                if key in seen:
+                    continue
+                seen.add(key)
+            ops.append(_new_ground_operator(name, args, prow, t_neg, t_add, t_del, cost))
+
+    def _complex_effect(
+        self,
+        k: int,
+        eff: SimpleEffect,
+        act: NormalAction,
+        b: dict[str, str],
+        add: set[int],
+        dele: set[int],
+        conds: dict[tuple[frozenset[int], frozenset[int]], tuple[set[int], set[int]]],
+    ) -> None:
+        """Ground a quantified or conditional effect of ``act`` under binding ``b``."""
+        lit = eff.literal
+        atom = lit if isinstance(lit, Atom) else lit.arg
+        assert isinstance(atom, Atom)
+        cparts = _parts(eff.condition)
+        for eb in self.effect_bindings(k, eff, act, b):
+            cres = self.conjunction(cparts, eb)
+            if cres is None:
+                continue
+            cpos, cneg, cresid = cres
+            if cresid:
+                cclauses = self.clauses(self.geval(And(tuple(cresid)), eb))
+                cclauses = [(frozenset(cpos | p), frozenset(cneg | n)) for p, n in cclauses]
+            else:
+                cclauses = [(frozenset(cpos), frozenset(cneg))]
+            fid = self.ids.get((atom.predicate, tuple([eb.get(t, t) for t in atom.args])))
+            if fid is None:
+                if isinstance(lit, Atom):
+                    raise GroundingError(
+                        f"internal error: add effect of {act.name!r} not reachable"
+                    )
+                continue
+            for cp, cn in cclauses:
+                if cp & cn:
+                    continue
+                if not cp and not cn:
+                    (add if isinstance(lit, Atom) else dele).add(fid)
+                else:
+                    entry = conds.setdefault((frozenset(cp), frozenset(cn)), (set(), set()))
+                    entry[0 if isinstance(lit, Atom) else 1].add(fid)
 
     @staticmethod
     def make_operator(
@@ -775,6 +1237,21 @@ class _Grounder:
                 GroundAxiom(extra.head, extra.body, extra.body_neg, self.layer_of[extra.head])
             )
         return list(dict.fromkeys(axioms))
+
+
+def clear_cache() -> None:
+    """Empty the bounded caches that let :func:`ground` reuse domain-level work.
+
+    :func:`ground` keeps the normalised action schemas of the last few
+    (domain, objects, static facts) combinations, so that a chain of
+    sub-problems over one domain normalises the domain once.  Results never
+    depend on the caches; this is for cold-start measurements and to free
+    memory.
+    """
+    _clear_normalize_cache()
+    _rules_cache.clear()
+    _plan_cache.clear()
+    _ops_cache.clear()
 
 
 def ground(domain: Domain, problem: Problem) -> GroundTask:

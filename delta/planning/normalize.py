@@ -50,6 +50,7 @@ from delta.pddl.model import (
     When,
     is_variable,
 )
+from delta.planning._datalog import make_room
 
 __all__ = [
     "GOAL_ACTION",
@@ -272,16 +273,53 @@ def _from_pddl(domain: Domain, problem: Problem) -> NormalTask:
 
 def _map_formulas(task: NormalTask, fn: Callable[[Formula], Formula]) -> NormalTask:
     """Apply ``fn`` to every precondition, effect condition, axiom body and the goal."""
-    actions = tuple(
-        replace(
-            a,
-            precondition=fn(a.precondition),
-            effects=tuple(replace(e, condition=fn(e.condition)) for e in a.effects),
-        )
-        for a in task.actions
-    )
-    axioms = tuple(replace(x, body=fn(x.body)) for x in task.axioms)
-    return replace(task, actions=actions, axioms=axioms, goal=fn(task.goal))
+    actions = []
+    for a in task.actions:
+        pre = fn(a.precondition)
+        effects = []
+        changed = pre is not a.precondition
+        for e in a.effects:
+            c = fn(e.condition)
+            if c is not e.condition:
+                e = SimpleEffect(e.vars, c, e.literal)
+                changed = True
+            effects.append(e)
+        if changed:
+            a = NormalAction(a.name, a.params, a.args, pre, tuple(effects), a.costs)
+        actions.append(a)
+    axioms = []
+    for x in task.axioms:
+        body = fn(x.body)
+        axioms.append(x if body is x.body else NormalAxiom(x.predicate, x.params, x.head, body))
+    return replace(task, actions=tuple(actions), axioms=tuple(axioms), goal=fn(task.goal))
+
+
+def _same(new: tuple[Formula, ...], old: tuple[Formula, ...]) -> bool:
+    """True if every element of ``new`` is the very object of ``old`` at its position."""
+    for x, y in zip(new, old):  # noqa: SIM110 - a plain loop is faster here
+        if x is not y:
+            return False
+    return True
+
+
+def _flat_and(parts: tuple[Formula, ...]) -> bool:
+    """True if ``_conj(parts)`` equals ``And(parts)`` (nothing to flatten or short-cut)."""
+    if len(parts) == 1:
+        return False
+    for p in parts:  # noqa: SIM110 - a plain loop is faster here
+        if isinstance(p, And) or (isinstance(p, Or) and not p.parts):
+            return False
+    return True
+
+
+def _flat_or(parts: tuple[Formula, ...]) -> bool:
+    """True if ``_disj(parts)`` equals ``Or(parts)`` (nothing to flatten or short-cut)."""
+    if len(parts) == 1:
+        return False
+    for p in parts:  # noqa: SIM110 - a plain loop is faster here
+        if isinstance(p, Or) or (isinstance(p, And) and not p.parts):
+            return False
+    return True
 
 
 def _conj(parts: Iterable[Formula]) -> Formula:
@@ -319,11 +357,11 @@ def substitute(f: Formula, sub: Mapping[str, str]) -> Formula:
             return Atom(f.predicate, tuple(sub.get(a, a) for a in f.args))
         return f
     if isinstance(f, Not):
-        return Not(substitute(f.arg, sub))
-    if isinstance(f, And):
-        return And(tuple(substitute(p, sub) for p in f.parts))
-    if isinstance(f, Or):
-        return Or(tuple(substitute(p, sub) for p in f.parts))
+        arg = substitute(f.arg, sub)
+        return f if arg is f.arg else Not(arg)
+    if isinstance(f, And | Or):
+        parts = tuple([substitute(p, sub) for p in f.parts])
+        return f if _same(parts, f.parts) else type(f)(parts)
     if isinstance(f, Imply):
         return Imply(substitute(f.antecedent, sub), substitute(f.consequent, sub))
     if isinstance(f, Exists | Forall):
@@ -347,14 +385,19 @@ def eliminate_imply(task: NormalTask) -> NormalTask:
     """Pass: ``(imply a b)`` becomes ``(or (not a) b)``."""
 
     def go(f: Formula) -> Formula:
+        if isinstance(f, Atom):
+            return f
         if isinstance(f, Imply):
             return Or((Not(go(f.antecedent)), go(f.consequent)))
         if isinstance(f, Not):
-            return Not(go(f.arg))
+            arg = go(f.arg)
+            return f if arg is f.arg else Not(arg)
         if isinstance(f, And | Or):
-            return type(f)(tuple(go(p) for p in f.parts))
+            parts = tuple([go(p) for p in f.parts])
+            return f if _same(parts, f.parts) else type(f)(parts)
         if isinstance(f, Exists | Forall):
-            return type(f)(f.params, go(f.body))
+            body = go(f.body)
+            return f if body is f.body else type(f)(f.params, body)
         return f
 
     return _map_formulas(task, go)
@@ -366,17 +409,25 @@ def _nnf(f: Formula, neg: bool) -> Formula:
     if isinstance(f, Not):
         return _nnf(f.arg, not neg)
     if isinstance(f, And):
-        parts = tuple(_nnf(p, neg) for p in f.parts)
-        return _disj(parts) if neg else _conj(parts)
+        parts = tuple([_nnf(p, neg) for p in f.parts])
+        if neg:
+            return _disj(parts)
+        return f if _same(parts, f.parts) and _flat_and(parts) else _conj(parts)
     if isinstance(f, Or):
-        parts = tuple(_nnf(p, neg) for p in f.parts)
-        return _conj(parts) if neg else _disj(parts)
+        parts = tuple([_nnf(p, neg) for p in f.parts])
+        if neg:
+            return _conj(parts)
+        return f if _same(parts, f.parts) and _flat_or(parts) else _disj(parts)
     if isinstance(f, Exists):
         body = _nnf(f.body, neg)
-        return Forall(f.params, body) if neg else Exists(f.params, body)
+        if neg:
+            return Forall(f.params, body)
+        return f if body is f.body else Exists(f.params, body)
     if isinstance(f, Forall):
         body = _nnf(f.body, neg)
-        return Exists(f.params, body) if neg else Forall(f.params, body)
+        if neg:
+            return Exists(f.params, body)
+        return f if body is f.body else Forall(f.params, body)
     if isinstance(f, Imply):
         return _nnf(Or((Not(f.antecedent), f.consequent)), neg)
     raise GroundingError(f"unknown formula {f!r}")  # pragma: no cover
@@ -411,15 +462,19 @@ def _static_simplifier(task: NormalTask) -> Callable[[Formula], Formula]:
             return f
         if isinstance(f, Not):
             inner = go(f.arg)
+            if inner is f.arg and isinstance(inner, Atom):
+                return f
             if inner == TRUE:
                 return FALSE
             if inner == FALSE:
                 return TRUE
             return Not(inner)
         if isinstance(f, And):
-            return _conj(go(p) for p in f.parts)
+            parts = tuple([go(p) for p in f.parts])
+            return f if _same(parts, f.parts) and _flat_and(parts) else _conj(parts)
         if isinstance(f, Or):
-            return _disj(go(p) for p in f.parts)
+            parts = tuple([go(p) for p in f.parts])
+            return f if _same(parts, f.parts) and _flat_or(parts) else _disj(parts)
         if isinstance(f, Exists | Forall):
             body = go(f.body)
             if body in (TRUE, FALSE):
@@ -428,7 +483,7 @@ def _static_simplifier(task: NormalTask) -> Callable[[Formula], Formula]:
                 if empty:
                     return TRUE if isinstance(f, Forall) else FALSE
                 return body
-            return type(f)(f.params, body)
+            return f if body is f.body else type(f)(f.params, body)
         return f
 
     return go
@@ -447,16 +502,26 @@ def simplify_static(task: NormalTask) -> NormalTask:
         if pre == FALSE:
             continue
         effects = []
+        changed = pre is not a.precondition
         for e in a.effects:
             c = go(e.condition)
-            if c != FALSE:
-                effects.append(replace(e, condition=c))
-        actions.append(replace(a, precondition=pre, effects=tuple(effects)))
+            if c is e.condition:
+                effects.append(e)
+            elif c != FALSE:
+                effects.append(SimpleEffect(e.vars, c, e.literal))
+                changed = True
+            else:
+                changed = True
+        if changed:
+            a = NormalAction(a.name, a.params, a.args, pre, tuple(effects), a.costs)
+        actions.append(a)
     axioms = []
     for x in task.axioms:
         body = go(x.body)
-        if body != FALSE:
-            axioms.append(replace(x, body=body))
+        if body is x.body:
+            axioms.append(x)
+        elif body != FALSE:
+            axioms.append(NormalAxiom(x.predicate, x.params, x.head, body))
     return replace(task, actions=tuple(actions), axioms=tuple(axioms), goal=go(task.goal))
 
 
@@ -491,20 +556,28 @@ def standardize_apart(task: NormalTask) -> NormalTask:
         return Parameter(f"{base}@{next(counter)}", p.types)
 
     def go(f: Formula) -> Formula:
+        if isinstance(f, Atom):
+            return f
         if isinstance(f, Exists | Forall):
             params = tuple(fresh(p) for p in f.params)
             sub = {o.name: n.name for o, n in zip(f.params, params)}
             return type(f)(params, go(substitute(f.body, sub)))
         if isinstance(f, Not):
-            return Not(go(f.arg))
+            arg = go(f.arg)
+            return f if arg is f.arg else Not(arg)
         if isinstance(f, And | Or):
-            return type(f)(tuple(go(p) for p in f.parts))
+            parts = tuple([go(p) for p in f.parts])
+            return f if _same(parts, f.parts) else type(f)(parts)
         return f
 
     actions = []
     for a in task.actions:
         effects = []
         for e in a.effects:
+            if not e.vars:
+                c = go(e.condition)
+                effects.append(e if c is e.condition else SimpleEffect(e.vars, c, e.literal))
+                continue
             vars = tuple(fresh(p) for p in e.vars)
             sub = {o.name: n.name for o, n in zip(e.vars, vars)}
             lit = e.literal
@@ -518,8 +591,10 @@ def standardize_apart(task: NormalTask) -> NormalTask:
                     new_atom if isinstance(lit, Atom) else Not(new_atom),
                 )
             )
-        actions.append(replace(a, precondition=go(a.precondition), effects=tuple(effects)))
-    axioms = tuple(replace(x, body=go(x.body)) for x in task.axioms)
+        actions.append(
+            NormalAction(a.name, a.params, a.args, go(a.precondition), tuple(effects), a.costs)
+        )
+    axioms = tuple(NormalAxiom(x.predicate, x.params, x.head, go(x.body)) for x in task.axioms)
     return replace(task, actions=tuple(actions), axioms=axioms, goal=go(task.goal))
 
 
@@ -535,6 +610,8 @@ def _dnf(f: Formula, limit: int) -> list[_Clause]:
     if is_literal(f):
         return [((), (f,))]
     if isinstance(f, And):
+        if all(is_literal(p) for p in f.parts):
+            return [((), f.parts)]
         split = [_dnf(p, limit) for p in f.parts]
         size = 1
         for cs in split:
@@ -559,6 +636,13 @@ def _dnf(f: Formula, limit: int) -> list[_Clause]:
     return [((), (f,))]
 
 
+def _and_of(f: Formula, parts: tuple[Formula, ...]) -> Formula:
+    """``And(parts)``, reusing ``f`` when it is that very conjunction."""
+    if isinstance(f, And) and f.parts is parts:
+        return f
+    return And(parts)
+
+
 def split_disjunctions(task: NormalTask) -> NormalTask:
     """Pass: DNF splitting; existential variables become extra parameters.
 
@@ -571,10 +655,18 @@ def split_disjunctions(task: NormalTask) -> NormalTask:
         effects = []
         for e in a.effects:
             for extra, parts in _dnf(e.condition, DNF_LIMIT):
-                effects.append(SimpleEffect(e.vars + extra, And(parts), e.literal))
+                effects.append(SimpleEffect(e.vars + extra, _and_of(e.condition, parts), e.literal))
+        effects_t = tuple(effects)
         for extra, parts in _dnf(a.precondition, DNF_LIMIT):
             actions.append(
-                replace(a, params=a.params + extra, precondition=And(parts), effects=tuple(effects))
+                NormalAction(
+                    a.name,
+                    a.params + extra,
+                    a.args,
+                    _and_of(a.precondition, parts),
+                    effects_t,
+                    a.costs,
+                )
             )
     axioms = []
     for x in task.axioms:
@@ -620,9 +712,14 @@ def drop_unused_effect_variables(task: NormalTask) -> NormalTask:
             if any(not task.objects_of(v.types) for v in unused):
                 continue
             if unused:
-                e = replace(e, vars=tuple(v for v in e.vars if v.name in used))
+                e = SimpleEffect(tuple(v for v in e.vars if v.name in used), e.condition, e.literal)
             effects.append(e)
-        actions.append(replace(a, effects=tuple(effects)))
+        if len(effects) == len(a.effects) and all(x is y for x, y in zip(effects, a.effects)):
+            actions.append(a)
+        else:
+            actions.append(
+                NormalAction(a.name, a.params, a.args, a.precondition, tuple(effects), a.costs)
+            )
     return replace(task, actions=tuple(actions))
 
 
@@ -638,18 +735,22 @@ def _with_parts(f: Formula, extra: tuple[Formula, ...]) -> Formula:
 def add_type_literals(task: NormalTask) -> NormalTask:
     """Pass: add ``(%type:t ?v)`` for every schema, effect and axiom variable."""
     actions = tuple(
-        replace(
-            a,
-            precondition=_with_parts(a.precondition, _type_literals(a.params)),
-            effects=tuple(
-                replace(e, condition=_with_parts(e.condition, _type_literals(e.vars)))
+        NormalAction(
+            a.name,
+            a.params,
+            a.args,
+            _with_parts(a.precondition, _type_literals(a.params)),
+            tuple(
+                SimpleEffect(e.vars, _with_parts(e.condition, _type_literals(e.vars)), e.literal)
                 for e in a.effects
             ),
+            a.costs,
         )
         for a in task.actions
     )
     axioms = tuple(
-        replace(x, body=_with_parts(x.body, _type_literals(x.params))) for x in task.axioms
+        NormalAxiom(x.predicate, x.params, x.head, _with_parts(x.body, _type_literals(x.params)))
+        for x in task.axioms
     )
     return replace(task, actions=actions, axioms=axioms)
 
@@ -711,12 +812,25 @@ def propagate_equality(task: NormalTask) -> NormalTask:
             if r2 is None:
                 continue
             cparts, esub = r2
+            if not sub and not esub and len(cparts) == len(c.parts) and _same(cparts, c.parts):
+                effects.append(e)  # nothing to substitute
+                continue
             lit = substitute(e.literal, sub) if sub else e.literal
             if esub:
                 lit = substitute(lit, esub)
             assert isinstance(lit, Atom | Not)
             vars = tuple(v for v in e.vars if v.name not in esub)
             effects.append(SimpleEffect(vars, And(cparts), lit))
+        pre = a.precondition
+        if (
+            not sub
+            and len(parts) == len(pre.parts)
+            and _same(parts, pre.parts)
+            and len(effects) == len(a.effects)
+            and all(x is y for x, y in zip(effects, a.effects))
+        ):
+            actions.append(a)
+            continue
         params = tuple(p for p in a.params if p.name not in sub)
         args = tuple(sub.get(t, t) for t in a.args)
         actions.append(
@@ -761,13 +875,64 @@ PASSES: tuple[tuple[str, Callable[[NormalTask], NormalTask]], ...] = (
 )
 
 
+#: Most (domain, objects, static facts) entries whose normalised schemas :func:`normalize`
+#: keeps; :func:`delta.planning.grounding.clear_cache` empties the cache.
+CACHE_SIZE = 16
+
+_SchemaKey = tuple[Domain, tuple[tuple[str, tuple[str, ...]], ...], frozenset[Atom]]
+_schema_cache: dict[_SchemaKey, tuple[tuple[NormalAction, ...], tuple[NormalAxiom, ...]]] = {}
+
+
+def _clear_cache() -> None:
+    """Forget the normalised action schemas :func:`normalize` reuses across problems."""
+    _schema_cache.clear()
+
+
+def _run(
+    task: NormalTask, passes: Iterable[tuple[str, Callable[[NormalTask], NormalTask]]]
+) -> NormalTask:
+    for _name, fn in passes:
+        task = fn(task)
+    return task
+
+
 def normalize(
     domain: Domain,
     problem: Problem,
     passes: Iterable[tuple[str, Callable[[NormalTask], NormalTask]]] = PASSES,
 ) -> NormalTask:
-    """Build the :class:`NormalTask` of ``domain``/``problem`` and run ``passes`` on it."""
+    """Build the :class:`NormalTask` of ``domain``/``problem`` and run ``passes`` on it.
+
+    With the default :data:`PASSES`, the normalised actions and axioms are
+    reused for later problems over an equal domain with the same objects and
+    the same static facts (a chain of sub-problems), in a small bounded
+    cache: the passes treat every schema independently of the goal unless the
+    goal is compiled into a ``__goal`` action, and they read the problem
+    only through its objects and static facts.  The result is the same as
+    running every pass on the whole task.
+    """
     task = _from_pddl(domain, problem)
-    for _name, fn in passes:
-        task = fn(task)
+    if passes is not PASSES:
+        return _run(task, passes)
+    static = task.static
+    key = (domain, task.objects, frozenset([a for a in task.init if a.predicate in static]))
+    try:
+        schemas = _schema_cache.get(key)
+    except TypeError:  # a hand-built model holding lists is not hashable: no caching
+        return _run(task, PASSES)
+    if schemas is not None:
+        # The goal alone: unless it needs a __goal action, the schemas do not depend on it.
+        goal_task = _run(replace(task, actions=(), axioms=()), PASSES)
+        if not goal_task.actions and not goal_task.axioms:
+            return replace(goal_task, actions=schemas[0], axioms=schemas[1])
+        return _run(task, PASSES)
+    compiled_goal = False
+    for _name, fn in PASSES:
+        done = fn(task)
+        if fn is compile_goal and done is not task:
+            compiled_goal = True
+        task = done
+    if not compiled_goal:
+        make_room(_schema_cache, CACHE_SIZE)
+        _schema_cache[key] = (task.actions, task.axioms)
     return task

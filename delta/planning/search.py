@@ -32,6 +32,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from delta._native import checkpoint
 from delta.planning.plan import Plan, PlanStep
 from delta.planning.task import GroundAxiom, GroundOperator, GroundTask
 
@@ -126,15 +127,20 @@ class SuccessorGenerator:
 
     __slots__ = ("_always", "_buckets", "_keymask", "operators")
 
-    def __init__(self, operators: Sequence[GroundOperator]) -> None:
+    def __init__(
+        self, operators: Sequence[GroundOperator], only: Sequence[int] | None = None
+    ) -> None:
         self.operators: tuple[GroundOperator, ...] = tuple(operators)
+        # ``only``: the indices of the operators to file (default: all of them).
+        chosen = range(len(self.operators)) if only is None else sorted(set(only))
         count: dict[int, int] = {}
-        for op in self.operators:
-            for f in op.pre:
+        for i in chosen:
+            for f in self.operators[i].pre:
                 count[f] = count.get(f, 0) + 1
         buckets: dict[int, list[tuple[int, int, int]]] = {}
         always: list[tuple[int, int, int]] = []
-        for i, op in enumerate(self.operators):
+        for i in chosen:
+            op = self.operators[i]
             entry = (op.pre_mask, op.pre_neg_mask, i)
             if op.pre:
                 key = min(op.pre, key=lambda f: (count[f], f))
@@ -153,10 +159,9 @@ class SuccessorGenerator:
     def applicable(self, state: int) -> list[int]:
         """Indices (into :attr:`operators`) of the operators applicable in ``state``."""
         out: list[int] = []
-        append = out.append
         for pm, nm, i in self._always:
             if (state & pm) == pm and not state & nm:
-                append(i)
+                out.append(i)
         buckets = self._buckets
         m = state & self._keymask
         while m:
@@ -164,7 +169,7 @@ class SuccessorGenerator:
             m ^= low
             for pm, nm, i in buckets[low.bit_length() - 1]:
                 if (state & pm) == pm and not state & nm:
-                    append(i)
+                    out.append(i)
         return out
 
 
@@ -186,6 +191,10 @@ class _Limits:
         self.memory_limit_kb = None if memory_limit_mb is None else memory_limit_mb * 1024
 
     def check(self, expanded: int) -> tuple[SearchStatus, str] | None:
+        # Compiled code runs no bytecode, so Python signal handlers (Ctrl-C,
+        # SIGALRM, SIGXCPU) would wait for the search to end; a call into
+        # pure Python lets them run and their exceptions propagate.
+        checkpoint()
         if self.node_limit is not None and expanded >= self.node_limit:
             return SearchStatus.MEMORY_LIMIT, f"expansion limit of {self.node_limit} reached"
         if self.deadline is not None and time.perf_counter() >= self.deadline:
@@ -291,30 +300,102 @@ class AxiomEvaluator:
         return s
 
 
+def _necessary(task: GroundTask) -> tuple[int, list[int]]:
+    """The facts and operators that can matter for reaching the goal.
+
+    Backward from the goal: a fact is *necessary* if it is a goal fact, or a
+    precondition (or effect condition, or axiom body fact) of a necessary
+    operator or axiom; an operator is necessary if it adds or deletes a
+    necessary fact.  Any other operator only changes facts that no necessary
+    operator or goal reads, so dropping it from a plan leaves a plan that is
+    no more expensive; and states that differ only in unnecessary facts have
+    the same necessary futures.  So the searches apply only the necessary
+    operators and keep only the necessary bits of a state, which merges such
+    states (Fast Downward's translator drops such variables and operators).
+    Returns (the mask of necessary facts, the necessary operator indices).
+    """
+    ops = task.operators
+    touching: dict[int, list[int]] = {}  # fact -> operators that add/delete it
+    for i, op in enumerate(ops):
+        for f in (*op.add, *op.delete):
+            touching.setdefault(f, []).append(i)
+        for ce in op.cond_effects:
+            for f in (*ce.add, *ce.delete):
+                touching.setdefault(f, []).append(i)
+    bodies: dict[int, list[tuple[int, ...]]] = {}  # derived fact -> axiom bodies
+    for ax in task.axioms:
+        bodies.setdefault(ax.head, []).append((*ax.body, *ax.body_neg))
+    needed = 0
+    chosen = [False] * len(ops)
+    todo = [*task.goal, *task.goal_neg]
+    while todo:
+        f = todo.pop()
+        if needed >> f & 1:
+            continue
+        needed |= 1 << f
+        for body in bodies.get(f, ()):
+            todo.extend(body)
+        for i in touching.get(f, ()):
+            if not chosen[i]:
+                chosen[i] = True
+                op = ops[i]
+                todo.extend(op.pre)
+                todo.extend(op.pre_neg)
+                for ce in op.cond_effects:
+                    todo.extend(ce.cond)
+                    todo.extend(ce.cond_neg)
+    return needed, [i for i, c in enumerate(chosen) if c]
+
+
 def _flat(
-    ops: Sequence[GroundOperator],
-) -> tuple[Callable[[int], list[int]], list[int], list[int], list[int]]:
-    """What both searches bind locally: the successor generator and per-operator arrays."""
+    task: GroundTask,
+    all_operators: bool,
+) -> tuple[
+    Callable[[int], list[int]],
+    list[int],
+    list[int],
+    list[int],
+    int,
+    int,
+    Callable[[int, int], int] | None,
+]:
+    """What both searches bind locally.
+
+    The successor generator (necessary operators only, see
+    :func:`_necessary`), per-operator costs, keep and add masks, the initial
+    state (axioms closed), the mask of necessary facts (states are told apart
+    on these bits only) and a transition function for tasks that need more
+    than ``(s & keep) | add`` (axioms or conditional effects), else ``None``.
+    With ``all_operators`` the successor generator keeps every operator: a
+    pruning function's guarantee (e.g. strong stubborn sets) is stated for
+    the whole task, so its choices are not filtered further.
+    """
+    ops = task.operators
+    rel, useful = _necessary(task)
+    if all_operators:
+        useful = list(range(len(ops)))
+    init = AxiomEvaluator(task)(task.initial) if task.axioms else task.initial
+    transition: Callable[[int, int], int] | None = None
+    if task.axioms:
+        close = AxiomEvaluator(task)
+
+        def transition(s: int, i: int) -> int:
+            return close(ops[i].apply(s))
+
+    elif any(op.cond_effects for op in ops):
+
+        def transition(s: int, i: int) -> int:
+            return ops[i].apply(s)
+
     return (
-        SuccessorGenerator(ops).applicable,
+        SuccessorGenerator(ops, useful).applicable,
         [op.cost for op in ops],
         [~op.del_mask for op in ops],
         [op.add_mask for op in ops],
+        init,
+        rel,
+        transition,
     )
-
-
-def _transition(task: GroundTask) -> Callable[[int, GroundOperator], int] | None:
-    """A successor function when the task needs more than ``(s & keep) | add``."""
-    if task.axioms:
-        close = AxiomEvaluator(task)
-        return lambda s, op: close(op.apply(s))
-    if any(op.cond_effects for op in task.operators):
-        return lambda s, op: op.apply(s)
-    return None
-
-
-def _initial(task: GroundTask) -> int:
-    return AxiomEvaluator(task)(task.initial) if task.axioms else task.initial
 
 
 def _extract(
@@ -353,13 +434,11 @@ def astar(
     h_fn: Heuristic = heuristic if heuristic is not None else _zero
     limits = _Limits(time_limit, node_limit, memory_limit_mb)
     ops = task.operators
-    applicable, costs, keeps, adds = _flat(ops)
-    transition = _transition(task)
+    applicable, costs, keeps, adds, init, rel, transition = _flat(task, pruning is not None)
     goal_mask = task.goal_mask
     goal_neg = task.goal_neg_mask
     inf = math.inf
 
-    init = _initial(task)
     h0 = h_fn(init)
     res = SearchResult(SearchStatus.UNSOLVABLE, initial_h=h0, evaluated=1, algorithm="astar")
     if h0 == inf:
@@ -367,9 +446,11 @@ def astar(
         res.search_time = time.perf_counter() - limits.start
         return res
 
-    # state -> (g, h); state -> (parent state, operator index)
-    gh: dict[int, tuple[int | float, int | float]] = {init: (0, h0)}
-    parents: dict[int, tuple[int, int]] = {init: (init, -1)}
+    # States are told apart on their necessary facts (the "key", ``s & rel``).
+    # key -> (g, h); key -> (parent key, operator index)
+    k0 = init & rel
+    gh: dict[int, tuple[int | float, int | float]] = {k0: (0, h0)}
+    parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
     closed: set[int] = set()
     # open list: (f, h) keys in a heap, a FIFO bucket of (g, state) per key
     buckets: dict[tuple[int | float, int | float], deque[tuple[int | float, int]]] = {
@@ -389,9 +470,10 @@ def astar(
         if not bucket:
             heapq.heappop(keys)
             del buckets[key]
-        if s in closed or gh[s][0] < g:
+        sk = s & rel
+        if sk in closed or gh[sk][0] < g:
             continue
-        closed.add(s)
+        closed.add(sk)
         f = key[0]
         if f > last_jump_f:
             last_jump_f = f
@@ -399,7 +481,7 @@ def astar(
         expanded += 1
         if (s & goal_mask) == goal_mask and not s & goal_neg:
             res.status = SearchStatus.SOLVED
-            res.operators = _extract(parents, s, ops)
+            res.operators = _extract(parents, sk, ops)
             res.cost = g
             break
         if expanded >= next_check:
@@ -415,25 +497,26 @@ def astar(
             if transition is None:
                 t = (s & keeps[i]) | adds[i]
             else:
-                t = transition(s, ops[i])
+                t = transition(s, i)
             generated += 1
             ng = g + costs[i]
-            old = gh.get(t)
+            tk = t & rel
+            old = gh.get(tk)
             if old is None:
                 h = h_fn(t)
                 evaluated += 1
-                gh[t] = (ng, h)
+                gh[tk] = (ng, h)
                 if h == inf:
                     continue
             else:
                 og, h = old
                 if ng >= og or h == inf:
                     continue
-                gh[t] = (ng, h)
-                if t in closed:
-                    closed.discard(t)
+                gh[tk] = (ng, h)
+                if tk in closed:
+                    closed.discard(tk)
                     reopened += 1
-            parents[t] = (s, i)
+            parents[tk] = (sk, i)
             k = (ng + h, h)
             b = buckets.get(k)
             if b is None:
@@ -469,21 +552,21 @@ def gbfs(
     """
     limits = _Limits(time_limit, node_limit, memory_limit_mb)
     ops = task.operators
-    applicable, costs, keeps, adds = _flat(ops)
-    transition = _transition(task)
+    applicable, costs, keeps, adds, init, rel, transition = _flat(task, pruning is not None)
     goal_mask = task.goal_mask
     goal_neg = task.goal_neg_mask
     inf = math.inf
 
-    init = _initial(task)
     h0 = heuristic(init)
     res = SearchResult(SearchStatus.UNSOLVABLE, initial_h=h0, evaluated=1, algorithm="gbfs")
     if h0 == inf:
         res.message = "the heuristic proves the initial state a dead end"
         res.search_time = time.perf_counter() - limits.start
         return res
-    gvals: dict[int, int | float] = {init: 0}
-    parents: dict[int, tuple[int, int]] = {init: (init, -1)}
+    # States are told apart on their necessary facts, as in astar.
+    k0 = init & rel
+    gvals: dict[int, int | float] = {k0: 0}
+    parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
     counter = 0
     heap: list[tuple[int | float, int, int]] = [(h0, counter, init)]
     expanded = generated = 0
@@ -491,10 +574,11 @@ def gbfs(
     next_check = _CHECK_EVERY
     while heap:
         _h, _c, s = heapq.heappop(heap)
+        sk = s & rel
         expanded += 1
         if (s & goal_mask) == goal_mask and not s & goal_neg:
             res.status = SearchStatus.SOLVED
-            res.operators = _extract(parents, s, ops)
+            res.operators = _extract(parents, sk, ops)
             res.cost = sum(op.cost for op in res.operators)
             break
         if expanded >= next_check:
@@ -503,21 +587,22 @@ def gbfs(
             if stop is not None:
                 res.status, res.message = stop
                 break
-        g = gvals[s]
+        g = gvals[sk]
         app = applicable(s)
         if pruning is not None:
             app = pruning(s, app)
         for i in app:
-            t = (s & keeps[i]) | adds[i] if transition is None else transition(s, ops[i])
+            t = (s & keeps[i]) | adds[i] if transition is None else transition(s, i)
             generated += 1
-            if t in gvals:
+            tk = t & rel
+            if tk in gvals:
                 continue
-            gvals[t] = g + costs[i]
+            gvals[tk] = g + costs[i]
             h = heuristic(t)
             evaluated += 1
             if h == inf:
                 continue
-            parents[t] = (s, i)
+            parents[tk] = (sk, i)
             counter += 1
             heapq.heappush(heap, (h, counter, t))
     else:

@@ -88,10 +88,9 @@ class PruningStats:
 def _bits(mask: int) -> list[int]:
     """The set bit positions of ``mask``."""
     out: list[int] = []
-    append = out.append
     while mask:
         low = mask & -mask
-        append(low.bit_length() - 1)
+        out.append(low.bit_length() - 1)
         mask ^= low
     return out
 
@@ -284,12 +283,11 @@ class StrongStubbornSets:
         interfere = self._interfere
         pre = self._pre
         preneg = self._preneg
-        pop = queue.pop
         extend = queue.extend
         while queue:
             if not app_mask & ~stubborn:
                 break
-            o = pop()
+            o = queue.pop()
             if app_mask >> o & 1:
                 new = interfere[o] & ~stubborn
             else:

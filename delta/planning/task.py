@@ -32,7 +32,7 @@ Facts whose predicate starts with ``"__"`` (``__goal-achieved``,
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 from delta.pddl.model import Atom
@@ -257,3 +257,58 @@ class GroundTask:
     def plan_cost(self, plan: Sequence[GroundOperator]) -> int:
         """Sum of the operators' costs."""
         return sum(op.cost for op in plan)
+
+
+_new_object = object.__new__
+
+
+def _slot_setter(name: str) -> Callable[[object, object], None]:
+    """The ``__set__`` of a slot of :class:`GroundOperator` (bypasses the frozen check)."""
+    setter: Callable[[object, object], None] = vars(GroundOperator)[name].__set__
+    return setter
+
+
+_SET_ACTION = _slot_setter("action")
+_SET_ARGS = _slot_setter("args")
+_SET_PRE = _slot_setter("pre")
+_SET_PRE_NEG = _slot_setter("pre_neg")
+_SET_ADD = _slot_setter("add")
+_SET_DELETE = _slot_setter("delete")
+_SET_COST = _slot_setter("cost")
+_SET_COND_EFFECTS = _slot_setter("cond_effects")
+_SET_PRE_MASK = _slot_setter("pre_mask")
+_SET_PRE_NEG_MASK = _slot_setter("pre_neg_mask")
+_SET_ADD_MASK = _slot_setter("add_mask")
+_SET_DEL_MASK = _slot_setter("del_mask")
+
+
+def _new_ground_operator(
+    action: str,
+    args: tuple[str, ...],
+    pre: tuple[int, ...],
+    pre_neg: tuple[int, ...],
+    add: tuple[int, ...],
+    delete: tuple[int, ...],
+    cost: int,
+) -> GroundOperator:
+    """``GroundOperator(action, args, pre, pre_neg, add, delete, cost, ())``, built faster.
+
+    Private to the grounder, which builds thousands of operators; the result
+    equals the one of the constructor, masks included.
+    """
+    op: GroundOperator = _new_object(GroundOperator)
+    _SET_ACTION(op, action)
+    _SET_ARGS(op, args)
+    _SET_PRE(op, pre)
+    _SET_PRE_NEG(op, pre_neg)
+    _SET_ADD(op, add)
+    _SET_DELETE(op, delete)
+    _SET_COST(op, cost)
+    _SET_COND_EFFECTS(op, ())
+    _SET_PRE_MASK(op, mask_of(pre))
+    _SET_PRE_NEG_MASK(op, mask_of(pre_neg))
+    a = mask_of(add)
+    _SET_ADD_MASK(op, a)
+    # As in GroundOperator.__post_init__: an atom both added and deleted ends up true.
+    _SET_DEL_MASK(op, mask_of(delete) & ~a)
+    return op

@@ -3,9 +3,17 @@
 All delete-relaxation heuristics (h^max, LM-cut, h^FF) work on the same
 *relaxed task*, built once per ground task:
 
-* relaxed facts ``0 .. n-1`` are the task's fact ids; fact ``n`` is an
-  artificial precondition (true in every state) given to every relaxed
-  operator that has no precondition, and fact ``n + 1`` is the artificial goal;
+* relaxed facts ``0 .. n-1`` are the task's fact ids.  When some fact ``f``
+  occurs negatively (a negative precondition, effect condition, axiom body
+  or goal), relaxed fact ``n + f`` is its *complement* "``f`` is false": true
+  in a state without ``f``, added by every operator that deletes ``f``, and
+  used for the negative occurrences.  This is what a multi-valued (SAS+)
+  encoding gives the relaxation for free ("the atom is false" is a value of
+  its variable), and it is what makes Fast Downward's LM-cut see, for
+  example, that a full hand must be emptied before the next pick.  The last
+  two relaxed facts are an artificial precondition (true in every state)
+  given to every relaxed operator without precondition, and the artificial
+  goal;
 * a *relaxed operator* has positive preconditions, add effects and a cost.
   A ground operator without conditional effects gives one relaxed operator.
   An operator with conditional effects gives one relaxed *copy* for its
@@ -20,9 +28,12 @@ All delete-relaxation heuristics (h^max, LM-cut, h^FF) work on the same
   reachable backwards through preconditions) are dropped: no relaxed plan
   needs them, so no estimate changes.
 
-Negative preconditions, negative effect conditions, negative axiom bodies and
-negative goals are dropped: that only makes the relaxation weaker, so every
-admissible estimate stays admissible.
+Negative conditions on derived facts are dropped (no operator deletes a
+derived fact): that only makes the relaxation weaker, so every admissible
+estimate stays admissible.  The complements keep the relaxation sound: in
+every real state a complement holds exactly when its fact is false, and a
+real step that deletes a fact adds its complement in the relaxation, so
+every real plan is a relaxed plan.
 
 Everything is stored in plain lists indexed by integers, which is what makes
 the pure-Python inner loops fast.
@@ -30,9 +41,12 @@ the pure-Python inner loops fast.
 
 from __future__ import annotations
 
+from typing import Final
+
+from delta.errors import UnsupportedFeatureError
 from delta.planning.task import GroundTask
 
-INF = 1 << 62
+INF: Final = 1 << 60
 """The internal "unreached" cost (an int, so comparisons stay int-int)."""
 
 
@@ -55,6 +69,8 @@ class RelaxedTask:
         "artificial_goal",
         "artificial_pre",
         "base_cost",
+        "complement_mask",
+        "complement_shift",
         "effects",
         "goal_op",
         "group",
@@ -71,9 +87,30 @@ class RelaxedTask:
 
     def __init__(self, task: GroundTask) -> None:
         n = task.num_facts
-        self.artificial_pre = n
-        self.artificial_goal = n + 1
-        self.num_facts = n + 2
+        ops = task.operators
+        derived = set(task.derived)
+        negated: set[int] = set(task.goal_neg)
+        for op in ops:
+            negated.update(op.pre_neg)
+            for ce in op.cond_effects:
+                negated.update(ce.cond_neg)
+        for ax in task.axioms:
+            negated.update(ax.body_neg)
+        negated -= derived
+        # Complement of fact f: relaxed fact n + f (only for negated facts).
+        comp_mask = 0
+        for f in negated:
+            comp_mask |= 1 << f
+        self.complement_mask = comp_mask
+        self.complement_shift = n
+        top = 2 * n if negated else n
+        self.artificial_pre = top
+        self.artificial_goal = top + 1
+        self.num_facts = top + 2
+
+        def comp(fs: tuple[int, ...] | list[int] | set[int]) -> list[int]:
+            return [n + f for f in fs if f in negated]
+
         pres: list[tuple[int, ...]] = []
         effs: list[tuple[int, ...]] = []
         costs: list[int] = []
@@ -88,35 +125,42 @@ class RelaxedTask:
                 return -1
             # Preconditions in decreasing fact id order: the order matters
             # only for LM-cut's tie-breaking (see lmcut.py).
-            pres.append(tuple(sorted(pre, reverse=True)) if pre else (n,))
+            pres.append(tuple(sorted(pre, reverse=True)) if pre else (top,))
             effs.append(tuple(eff_u))
             costs.append(cost)
             owner.append(own)
             groups.append(())
             return len(pres) - 1
 
-        ops = task.operators
+        for op in ops:
+            if not isinstance(op.cost, int) or op.cost < 0:
+                raise UnsupportedFeatureError(
+                    f"operator {op.name}: cost {op.cost!r} is not a non-negative integer "
+                    "(the relaxation heuristics need integer costs; grounding ensures them)"
+                )
         # Fast Downward's translator sorts operators by name; visiting them in
         # the same order makes tie-breaking (and so LM-cut values) agree more often.
         order = sorted(range(len(ops)), key=lambda i: (ops[i].action, ops[i].args))
         for index in order:
             op = ops[index]
-            pre = _unique(op.pre)
+            pre = _unique([*op.pre, *comp(op.pre_neg)])
+            adds = [*op.add, *comp(set(op.delete).difference(op.add))]
             if not op.cond_effects:
-                r = add(pre, list(op.add), op.cost, index)
+                r = add(pre, adds, op.cost, index)
                 if r >= 0:
                     groups[r] = (r,)
                 continue
-            unconditional = list(op.add)
+            unconditional = adds
             conditional: list[tuple[list[int], list[int]]] = []
             for ce in op.cond_effects:
-                if not ce.add:
+                ce_adds = [*ce.add, *comp(set(ce.delete).difference(ce.add))]
+                if not ce_adds:
                     continue
-                cond = [c for c in _unique(ce.cond) if c not in pre]
+                cond = [c for c in _unique([*ce.cond, *comp(ce.cond_neg)]) if c not in pre]
                 if not cond:
-                    unconditional.extend(ce.add)
+                    unconditional.extend(ce_adds)
                 else:
-                    conditional.append((pre + cond, list(ce.add)))
+                    conditional.append((pre + cond, ce_adds))
             members: list[int] = []
             r = add(pre, unconditional, op.cost, index)
             if r >= 0:
@@ -131,13 +175,13 @@ class RelaxedTask:
                 groups[r] = tuple(members)
 
         for ax in task.axioms:
-            r = add(_unique(ax.body), [ax.head], 0, -1)
+            r = add(_unique([*ax.body, *comp(ax.body_neg)]), [ax.head], 0, -1)
             if r >= 0:
                 groups[r] = (r,)
 
-        goal_pre = _unique(task.goal)
-        pres.append(tuple(sorted(goal_pre, reverse=True)) if goal_pre else (n,))
-        effs.append((n + 1,))
+        goal_pre = _unique([*task.goal, *comp(task.goal_neg)])
+        pres.append(tuple(sorted(goal_pre, reverse=True)) if goal_pre else (top,))
+        effs.append((top + 1,))
         costs.append(0)
         owner.append(-1)
         groups.append((len(pres) - 1,))
@@ -145,14 +189,15 @@ class RelaxedTask:
         # Relevance: only operators that add a fact from which the goal can be
         # reached backwards (through preconditions) can matter; the others are
         # in no relaxed plan, so dropping them changes no estimate.
-        adders: list[list[int]] = [[] for _ in range(n + 2)]
+        nrf = top + 2
+        adders: list[list[int]] = [[] for _ in range(nrf)]
         for o, es in enumerate(effs):
             for e in es:
                 adders[e].append(o)
         relevant = [False] * len(pres)
-        seen_fact = [False] * (n + 2)
-        seen_fact[n + 1] = True
-        todo = [n + 1]
+        seen_fact = [False] * nrf
+        seen_fact[top + 1] = True
+        todo = [top + 1]
         while todo:
             for o in adders[todo.pop()]:
                 if not relevant[o]:
@@ -181,8 +226,8 @@ class RelaxedTask:
         self.has_groups = has_groups
         self.num_pre = [len(p) for p in pres]
         self.unit_cost = all(c == 0 or c == 1 for c in costs)
-        pre_of: list[list[int]] = [[] for _ in range(n + 2)]
-        achievers: list[list[int]] = [[] for _ in range(n + 2)]
+        pre_of: list[list[int]] = [[] for _ in range(nrf)]
+        achievers: list[list[int]] = [[] for _ in range(nrf)]
         for o in range(nops):
             for p in pres[o]:
                 pre_of[p].append(o)
@@ -190,17 +235,22 @@ class RelaxedTask:
                 achievers[e].append(o)
         self.pre_of = [tuple(x) for x in pre_of]
         self.achievers = [tuple(x) for x in achievers]
-        self.zero_achieved = [any(costs[o] == 0 for o in achievers[f]) for f in range(n + 2)]
+        self.zero_achieved = [any(costs[o] == 0 for o in achievers[f]) for f in range(nrf)]
+
+    def facts(self, state: int) -> list[int]:
+        """The relaxed facts true in ``state``: its facts and the complements of its false ones."""
+        mask = self.complement_mask
+        if mask:
+            state |= (~state & mask) << self.complement_shift
+        return state_facts(state)
 
 
 def state_facts(state: int) -> list[int]:
     """The fact ids set in ``state`` in increasing order (fast for wide bitsets)."""
     bits = bin(state)[:1:-1]
     out: list[int] = []
-    append = out.append
-    find = bits.find
-    i = find("1")
+    i = bits.find("1")
     while i >= 0:
-        append(i)
-        i = find("1", i + 1)
+        out.append(i)
+        i = bits.find("1", i + 1)
     return out

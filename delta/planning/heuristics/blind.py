@@ -23,9 +23,9 @@ class BlindHeuristic:
     def __init__(self, task: GroundTask) -> None:
         self._goal_mask = task.goal_mask
         self._goal_neg_mask = task.goal_neg_mask
-        self._min_cost: float = min((op.cost for op in task.operators), default=math.inf)
+        self._min_cost: int | float = min((op.cost for op in task.operators), default=math.inf)
 
-    def __call__(self, state: int) -> float:
+    def __call__(self, state: int) -> int | float:
         """0 for goal states, else the minimum action cost."""
         g = self._goal_mask
         if (state & g) == g and not state & self._goal_neg_mask:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from heapq import heappop, heappush
 
-from delta.planning.heuristics._relaxed import INF, RelaxedTask, state_facts
+from delta.planning.heuristics._relaxed import INF, RelaxedTask
 from delta.planning.task import GroundTask
 
 __all__ = ["FFHeuristic"]
@@ -31,10 +31,10 @@ class FFHeuristic:
         self._op_marks = [0] * max(1, len(task.operators))
         self._stamp = 0
 
-    def __call__(self, state: int) -> float:
+    def __call__(self, state: int) -> int | float:
         """The cost of a relaxed plan for ``state``."""
         rt = self._rt
-        init = state_facts(state)
+        init = rt.facts(state)
         ha = [INF] * rt.num_facts
         unsat = rt.num_pre[:]
         acc = [0] * rt.num_ops
@@ -48,7 +48,6 @@ class FFHeuristic:
             ha[f] = 0
         buckets: dict[int, list[int]] = {0: bucket0}
         keys = [0]
-        get = buckets.get
         while keys:
             c = heappop(keys)
             bucket = buckets[c]
@@ -70,7 +69,7 @@ class FFHeuristic:
                             if nc == c:
                                 bucket.append(e)
                             else:
-                                b = get(nc)
+                                b = buckets.get(nc)
                                 if b is None:
                                     buckets[nc] = [e]
                                     heappush(keys, nc)

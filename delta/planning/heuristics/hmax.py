@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from heapq import heappop, heappush
 
-from delta.planning.heuristics._relaxed import INF, RelaxedTask, state_facts
+from delta.planning.heuristics._relaxed import INF, RelaxedTask
 from delta.planning.task import GroundTask
 
 __all__ = ["HMaxHeuristic"]
@@ -48,14 +48,11 @@ def explore(
         hm[f] = 0
     buckets: dict[int, list[int]] = {0: bucket0}
     keys = [0]
-    get = buckets.get
     while keys:
         c = heappop(keys)
         bucket = buckets[c]
-        pop = bucket.pop
-        push0 = bucket.append
         while bucket:
-            f = pop()
+            f = bucket.pop()
             if hm[f] != c:
                 continue
             for o in pre_of[f]:
@@ -70,9 +67,9 @@ def explore(
                     if nc < hm[e]:
                         hm[e] = nc
                         if nc == c:
-                            push0(e)
+                            bucket.append(e)
                         else:
-                            b = get(nc)
+                            b = buckets.get(nc)
                             if b is None:
                                 buckets[nc] = [e]
                                 heappush(keys, nc)
@@ -92,9 +89,9 @@ class HMaxHeuristic:
         self._rt = RelaxedTask(task)
         self._goal = self._rt.artificial_goal
 
-    def __call__(self, state: int) -> float:
+    def __call__(self, state: int) -> int | float:
         """The h^max value of ``state`` (an int for integer costs)."""
         rt = self._rt
-        hm = explore(rt, state_facts(state), rt.base_cost)[0]
+        hm = explore(rt, rt.facts(state), rt.base_cost)[0]
         value = hm[self._goal]
         return math.inf if value >= INF else value

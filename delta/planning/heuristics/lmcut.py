@@ -80,14 +80,15 @@ from __future__ import annotations
 
 import math
 from heapq import heappop, heappush
+from typing import Final
 
-from delta.planning.heuristics._relaxed import INF, RelaxedTask, state_facts
+from delta.planning.heuristics._relaxed import INF, RelaxedTask
 from delta.planning.task import GroundTask
 
 __all__ = ["LMCutHeuristic"]
 
-_CHECK_ROUNDS = False
-"""Tests set this to verify every round against a from-scratch computation (slow)."""
+# Zone and search marks are reset when their stamp would pass this (see below).
+_MARK_LIMIT: Final = 250
 
 
 def _check_round(
@@ -151,15 +152,22 @@ class LMCutHeuristic:
 
     ``tie_breaking`` (default on) enables Fast Downward's goal-zone and border
     tie-breaking for zero-cost operators; it never affects admissibility.
+    ``verify`` (for tests; slow) checks every round against a from-scratch
+    computation and raises :class:`AssertionError` on a mismatch;
+    :attr:`rounds_verified` counts the rounds checked.
     """
 
     name = "lmcut"
     admissible = True
 
-    def __init__(self, task: GroundTask, *, tie_breaking: bool = True) -> None:
+    def __init__(
+        self, task: GroundTask, *, tie_breaking: bool = True, verify: bool = False
+    ) -> None:
         self._rt = RelaxedTask(task)
+        self._verify = verify
+        self.rounds_verified = 0
         n = self._rt.num_facts
-        # Zone marks carry the iteration stamp, so they never need resetting.
+        # Zone marks carry the round's stamp, so they need no reset per round.
         self._goal_zone = [0] * n
         self._yes = [0] * n
         self._before_zone = [0] * n
@@ -174,10 +182,10 @@ class LMCutHeuristic:
         self._tb_pre = [p if tie_breaking and len(p) > 1 else () for p in self._rt.preconditions]
         self._group_mark = [0] * self._rt.num_ops
 
-    def __call__(self, state: int) -> float:
+    def __call__(self, state: int) -> int | float:
         """The LM-cut value of ``state`` (an int for integer costs)."""
         rt = self._rt
-        init = state_facts(state)
+        init = rt.facts(state)
         # Facts are queued in decreasing id order, so the LIFO bucket pops
         # the artificial precondition first and then increasing ids.
         init.reverse()
@@ -201,14 +209,11 @@ class LMCutHeuristic:
         bucket = start[:]
         buckets: dict[int, list[int]] = {0: bucket}
         keys = [0]
-        get = buckets.get
         while keys:
             c = heappop(keys)
             bucket = buckets[c]
-            bpop = bucket.pop
-            push0 = bucket.append
             while bucket:
-                f = bpop()
+                f = bucket.pop()
                 if hm[f] != c:
                     continue
                 mine = supported[f]
@@ -225,9 +230,9 @@ class LMCutHeuristic:
                         if nc < hm[e]:
                             hm[e] = nc
                             if nc == c:
-                                push0(e)
+                                bucket.append(e)
                             else:
-                                b = get(nc)
+                                b = buckets.get(nc)
                                 if b is None:
                                     buckets[nc] = [e]
                                     heappush(keys, nc)
@@ -261,6 +266,12 @@ class LMCutHeuristic:
         bz = self._before_zone
         while hm[goal]:
             stamp += 1
+            if stamp > _MARK_LIMIT:
+                # Marks stay small ints: CPython shares those, so storing one
+                # into a list allocates nothing (it matters once compiled).
+                for marks in (gz, yes, no, bz, omark, gmark):
+                    marks[:] = [0] * len(marks)
+                stamp = 1
             # -- goal zone V*: backward over zero-cost achievers' supporters
             # (an explicit stack that visits in the order of the recursion).
             # In backward mode the walk also collects the cut candidates: the
@@ -319,6 +330,9 @@ class LMCutHeuristic:
                         cut.append(o)
                         continue
                     query += 1
+                    if query > _MARK_LIMIT:
+                        seen[:] = [0] * len(seen)
+                        query = 1
                     seen[x] = query
                     visited = [x]
                     path = [x]
@@ -364,10 +378,8 @@ class LMCutHeuristic:
                 todo = start[:]
                 for f in todo:
                     bz[f] = stamp
-                pop = todo.pop
-                push = todo.append
                 while todo:
-                    for o in supported[pop()]:
+                    for o in supported[todo.pop()]:
                         es = effects[o]
                         for e in es:
                             if gz[e] == stamp:
@@ -377,9 +389,10 @@ class LMCutHeuristic:
                             for e in es:
                                 if bz[e] != stamp:
                                     bz[e] = stamp
-                                    push(e)
-            if _CHECK_ROUNDS:
+                                    todo.append(e)
+            if self._verify:
                 _check_round(rt, start, cost, hm, sup, supported, gz, stamp, cut)
+                self.rounds_verified += 1
             if not cut:  # cannot happen (the goal is reachable); never loop forever
                 break
             # -- cost reduction.
@@ -407,7 +420,6 @@ class LMCutHeuristic:
             # goal's value are updated but not queued (see the module docstring).
             buckets = {}
             keys = []
-            get = buckets.get
             for o in changed:
                 k = cost[o]
                 es = effects[o]
@@ -422,7 +434,7 @@ class LMCutHeuristic:
                         hm[e] = nc
                         if nc > hg:
                             continue
-                        b = get(nc)
+                        b = buckets.get(nc)
                         if b is None:
                             buckets[nc] = [e]
                             heappush(keys, nc)
@@ -433,10 +445,8 @@ class LMCutHeuristic:
                 if c > hm[goal]:
                     break
                 bucket = buckets[c]
-                bpop = bucket.pop
-                push0 = bucket.append
                 while bucket:
-                    f = bpop()
+                    f = bucket.pop()
                     if hm[f] != c:
                         continue
                     mine = supported[f]
@@ -467,9 +477,9 @@ class LMCutHeuristic:
                             if nc < hm[e]:
                                 hm[e] = nc
                                 if nc == c:
-                                    push0(e)
+                                    bucket.append(e)
                                 elif nc <= hm[goal]:
-                                    b = get(nc)
+                                    b = buckets.get(nc)
                                     if b is None:
                                         buckets[nc] = [e]
                                         heappush(keys, nc)

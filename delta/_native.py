@@ -1,0 +1,179 @@
+"""Compiled planner modules: which ones run compiled, and the switch back to pure Python.
+
+The planner's hot modules (:data:`COMPILED_MODULES`) are plain, typed Python.
+When ``pip install`` finds a C compiler, ``setup.py`` also compiles them with
+mypyc (part of mypy) into extension modules that sit next to the sources; the
+import system then prefers the compiled files.  Results are identical either
+way (the test suite checks that); only the speed differs.
+
+A compiled module is *not* used, and the source file is imported instead, when
+
+* the environment variable ``DELTA_PURE_PYTHON`` is set to ``1``, or
+* any compiled module is older than its source (the source was edited after
+  the build, e.g. while working on the planner): then all of them fall back
+  together, with a :class:`RuntimeWarning` that says to rebuild
+  (``pip install -e .``) or to set ``DELTA_PURE_PYTHON=1``.
+
+All compiled modules fall back together because compiled modules call each
+other's native classes directly.  :func:`status` reports what is in use.
+"""
+
+from __future__ import annotations
+
+import importlib.abc
+import importlib.machinery
+import importlib.util
+import os
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from types import ModuleType
+
+__all__ = ["COMPILED_MODULES", "ENV_VAR", "activate", "checkpoint", "is_compiled", "status"]
+
+#: The modules that ``setup.py`` compiles (dotted names; keep in sync with setup.py).
+COMPILED_MODULES: tuple[str, ...] = (
+    "delta.planning.heuristics._relaxed",
+    "delta.planning.heuristics.lmcut",
+    "delta.planning.heuristics.hmax",
+    "delta.planning.heuristics.ff",
+    "delta.planning.heuristics.blind",
+    "delta.planning.search",
+    "delta.planning.stubborn",
+    "delta.planning._symmetry",
+)
+
+#: Set to ``1`` to run every planner module from its Python source.
+ENV_VAR = "DELTA_PURE_PYTHON"
+
+# mypyc's group name (setup.py): the shared library is ``delta_native__mypyc*``.
+_GROUP = "delta_native"
+
+# Seconds a source may be newer than its compiled module before it counts as
+# edited (installers write the files of one wheel within moments).
+_SLACK_S = 2.0
+
+_ROOT = Path(__file__).resolve().parent.parent
+_state: dict[str, str] = {}
+
+
+def _paths(name: str) -> tuple[Path, list[Path]]:
+    """The source file of module ``name`` and its compiled files, if any."""
+    base = _ROOT.joinpath(*name.split("."))
+    source = base.with_suffix(".py")
+    compiled = [
+        base.with_name(base.name + suffix)
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES
+        if base.with_name(base.name + suffix).is_file()
+    ]
+    return source, compiled
+
+
+class _SourceFinder(importlib.abc.MetaPathFinder):
+    """Finds the listed modules' ``.py`` files ahead of their compiled copies."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self._names = frozenset(names)
+
+    def find_spec(
+        self,
+        fullname: str,
+        path: Sequence[str] | None,
+        target: ModuleType | None = None,
+    ) -> importlib.machinery.ModuleSpec | None:
+        if fullname not in self._names:
+            return None
+        source, _ = _paths(fullname)
+        loader = importlib.machinery.SourceFileLoader(fullname, str(source))
+        return importlib.util.spec_from_file_location(fullname, source, loader=loader)
+
+
+def _stale() -> list[str]:
+    """Compiled modules older than their sources.
+
+    A module's build time is that of its newest compiled file, counting the
+    shared library of the whole group (``delta_native__mypyc*``): an
+    incremental rebuild only rewrites that library, not the per-module stubs.
+    """
+    group = [p.stat().st_mtime for p in _ROOT.glob(f"{_GROUP}__mypyc*") if p.is_file()]
+    out = []
+    for name in COMPILED_MODULES:
+        source, compiled = _paths(name)
+        if compiled and source.is_file():
+            built = max([p.stat().st_mtime for p in compiled] + group)
+            if source.stat().st_mtime > built + _SLACK_S:
+                out.append(name)
+    return out
+
+
+def activate() -> None:
+    """Decide once, before the planner modules are imported, which files they load from.
+
+    Runs when this module is imported, which ``delta/__init__.py`` does
+    first; later calls do nothing.
+    """
+    if _state:
+        return
+    have = [n for n in COMPILED_MODULES if _paths(n)[1]]
+    if not have:
+        _state.update(dict.fromkeys(COMPILED_MODULES, "source (not compiled)"))
+        return
+    reason = ""
+    if os.environ.get(ENV_VAR, "").strip().lower() in ("1", "true", "yes", "on"):
+        reason = f"{ENV_VAR} is set"
+    else:
+        stale = _stale()
+        if stale:
+            reason = f"source newer than the compiled module: {', '.join(stale)}"
+            warnings.warn(
+                f"delta: {reason}; running the pure-Python planner. Rebuild with "
+                f"`pip install -e .` or set {ENV_VAR}=1 to silence this.",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+    if reason:
+        loaded = [n for n in COMPILED_MODULES if n in sys.modules]
+        if loaded:  # too late to switch: keep what is loaded, say so
+            reason = f"{reason}, but already imported compiled: {', '.join(loaded)}"
+        else:
+            sys.meta_path.insert(0, _SourceFinder(COMPILED_MODULES))
+        _state.update(dict.fromkeys(COMPILED_MODULES, f"source ({reason})"))
+        return
+    for name in COMPILED_MODULES:
+        _state[name] = "compiled" if name in have else "source (not compiled)"
+
+
+def status() -> dict[str, str]:
+    """Each compiled-module name -> ``"compiled"`` or ``"source (why)"``.
+
+    For a module already imported, the answer is read off the loaded module.
+    """
+    activate()
+    out = dict(_state)
+    for name in COMPILED_MODULES:
+        mod = sys.modules.get(name)
+        if mod is not None and is_compiled(mod):
+            out[name] = "compiled"
+    return out
+
+
+def checkpoint() -> None:
+    """Let pending Python signal handlers run (and raise); compiled loops call this.
+
+    Code compiled by mypyc executes no bytecode, and CPython runs signal
+    handlers (``KeyboardInterrupt`` on Ctrl-C, ``SIGALRM``, ``SIGXCPU``) only
+    between bytecodes, so a compiled search would not notice them until it
+    ended.  Calling this pure-Python function from the search loop (once per
+    expansion) gives the interpreter that chance.  This module is never
+    compiled.
+    """
+    return None
+
+
+def is_compiled(module: ModuleType) -> bool:
+    """True if ``module`` was loaded from an extension module."""
+    return isinstance(getattr(module, "__loader__", None), importlib.machinery.ExtensionFileLoader)
+
+
+activate()

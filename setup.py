@@ -1,0 +1,71 @@
+"""Build script: compiles the planner's hot modules with mypyc where it can.
+
+Everything else about the package is in ``pyproject.toml``.  The modules in
+``delta._native.COMPILED_MODULES`` are plain typed Python; with a C compiler
+and mypyc (in mypy, a build requirement) they are also built as extension
+modules, which run the planner two to three times faster.  Without a
+compiler, or with ``DELTA_PURE_PYTHON=1`` set at install time, the build
+skips them and the package is pure Python (same results, slower).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+from setuptools import setup
+from setuptools.command.build_ext import build_ext
+
+# Keep in sync with delta/_native.py (COMPILED_MODULES).
+COMPILED = [
+    "delta/planning/heuristics/_relaxed.py",
+    "delta/planning/heuristics/lmcut.py",
+    "delta/planning/heuristics/hmax.py",
+    "delta/planning/heuristics/ff.py",
+    "delta/planning/heuristics/blind.py",
+    "delta/planning/search.py",
+    "delta/planning/stubborn.py",
+    "delta/planning/_symmetry.py",
+]
+
+
+def _pure() -> bool:
+    return os.environ.get("DELTA_PURE_PYTHON", "").strip().lower() in ("1", "true", "yes", "on")
+
+
+class _OptionalBuildExt(build_ext):
+    """``build_ext`` that falls back to pure Python instead of failing the install."""
+
+    def run(self) -> None:
+        try:
+            super().run()
+        except Exception as exc:  # no compiler, no headers, ...
+            print(f"delta: not compiled ({exc}); the planner runs as pure Python", file=sys.stderr)
+
+    def build_extension(self, ext: Any) -> None:
+        try:
+            super().build_extension(ext)
+        except Exception as exc:
+            print(f"delta: {ext.name} not compiled ({exc}); pure Python", file=sys.stderr)
+
+
+def _ext_modules() -> list[Any]:
+    if _pure():
+        return []
+    try:
+        from mypyc.build import mypycify
+    except ImportError:
+        print("delta: mypyc not available; the planner runs as pure Python", file=sys.stderr)
+        return []
+    # The type check that mypyc needs looks at the compiled modules only
+    # (imports of the rest are skipped): the build needs no runtime dependency.
+    flags = ["--config-file", os.devnull, "--follow-imports=skip", "--ignore-missing-imports"]
+    try:
+        return list(mypycify([*flags, *COMPILED], opt_level="3", group_name="delta_native"))
+    except (Exception, SystemExit) as exc:  # mypyc reports type errors by exiting
+        print(f"delta: mypyc failed ({exc!r}); the planner runs as pure Python", file=sys.stderr)
+        return []
+
+
+setup(ext_modules=_ext_modules(), cmdclass={"build_ext": _OptionalBuildExt})
