@@ -350,6 +350,11 @@ def report(rows: list[Row]) -> dict[str, object]:
             "e2e_speedup_vs_pyperplan_gmean": gmean(e2e_pp),
             "expanded_until_last_jump_excess_max": max(lj_excess) if lj_excess else None,
             "cost_mismatches_vs_fd": mismatches,
+            "solved_by_fd_only": [
+                r.name
+                for r in srows
+                if _solved(r.runs.get("fd")) and not _solved(r.runs.get("ours"))
+            ],
         }
         summary[suite] = s
         print(f"-- {suite} totals:")

@@ -435,8 +435,8 @@ def astar(
     limits = _Limits(time_limit, node_limit, memory_limit_mb)
     ops = task.operators
     applicable, costs, keeps, adds, init, rel, transition = _flat(task, pruning is not None)
-    goal_mask = task.goal_mask
-    goal_neg = task.goal_neg_mask
+    goal_mask: int = task.goal_mask
+    goal_neg: int = task.goal_neg_mask
     inf = math.inf
 
     h0 = h_fn(init)
@@ -449,11 +449,12 @@ def astar(
     # States are told apart on their necessary facts (the "key", ``s & rel``).
     # key -> (g, h); key -> (parent key, operator index)
     k0 = init & rel
-    gh: dict[int, tuple[int | float, int | float]] = {k0: (0, h0)}
+    # g is an int (costs are ints); h may be any number (a user heuristic).
+    gh: dict[int, tuple[int, int | float]] = {k0: (0, h0)}
     parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
     closed: set[int] = set()
     # open list: (f, h) keys in a heap, a FIFO bucket of (g, state) per key
-    buckets: dict[tuple[int | float, int | float], deque[tuple[int | float, int]]] = {
+    buckets: dict[tuple[int | float, int | float], deque[tuple[int, int]]] = {
         (h0, h0): deque([(0, init)])
     }
     keys: list[tuple[int | float, int | float]] = [(h0, h0)]
@@ -553,8 +554,8 @@ def gbfs(
     limits = _Limits(time_limit, node_limit, memory_limit_mb)
     ops = task.operators
     applicable, costs, keeps, adds, init, rel, transition = _flat(task, pruning is not None)
-    goal_mask = task.goal_mask
-    goal_neg = task.goal_neg_mask
+    goal_mask: int = task.goal_mask
+    goal_neg: int = task.goal_neg_mask
     inf = math.inf
 
     h0 = heuristic(init)
@@ -565,7 +566,7 @@ def gbfs(
         return res
     # States are told apart on their necessary facts, as in astar.
     k0 = init & rel
-    gvals: dict[int, int | float] = {k0: 0}
+    gvals: dict[int, int] = {k0: 0}
     parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
     counter = 0
     heap: list[tuple[int | float, int, int]] = [(h0, counter, init)]

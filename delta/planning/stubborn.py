@@ -183,7 +183,7 @@ class StrongStubbornSets:
         self.supported: bool = not task.axioms and not any(op.cond_effects for op in ops)
         """False when the task has axioms or conditional effects (nothing is pruned)."""
         self._active = self.supported
-        n_facts = task.num_facts
+        n_facts: int = task.num_facts
         ach_pos = [0] * n_facts
         ach_neg = [0] * n_facts
         users_pos = [0] * n_facts

@@ -86,7 +86,9 @@ class RelaxedTask:
     )
 
     def __init__(self, task: GroundTask) -> None:
-        n = task.num_facts
+        # Annotated: the task's class is not compiled with this module, so
+        # mypyc would otherwise treat these as arbitrary objects.
+        n: int = task.num_facts
         ops = task.operators
         derived = set(task.derived)
         negated: set[int] = set(task.goal_neg)

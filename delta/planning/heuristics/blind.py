@@ -21,8 +21,8 @@ class BlindHeuristic:
     admissible = True
 
     def __init__(self, task: GroundTask) -> None:
-        self._goal_mask = task.goal_mask
-        self._goal_neg_mask = task.goal_neg_mask
+        self._goal_mask: int = task.goal_mask
+        self._goal_neg_mask: int = task.goal_neg_mask
         self._min_cost: int | float = min((op.cost for op in task.operators), default=math.inf)
 
     def __call__(self, state: int) -> int | float:
