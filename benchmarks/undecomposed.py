@@ -19,7 +19,7 @@ its status and the CPU seconds used.
 
 Usage (from the repository root)::
 
-    .venv/bin/python benchmarks/undecomposed.py [--pruning none,sss,symmetry]
+    .venv/bin/python benchmarks/undecomposed.py [--pruning none,sss,symmetry,orbit]
         [--limit 60] [--jobs 2] [--problems SUBSTR ...] [--json out.jsonl]
     .venv/bin/python benchmarks/undecomposed.py --table out.jsonl   # table only
     .venv/bin/python benchmarks/undecomposed.py --probe 1000        # pruning ratios
@@ -101,12 +101,14 @@ def _on_xcpu(_signum: int, _frame: Any) -> None:
 
 def run_one(pid: str, pruning: str, limit: float) -> dict[str, Any]:
     """Ground and search one problem in this process; a JSON-ready record."""
+    from delta.planning._symmetry import orbit_keys
     from delta.planning.heuristics import LMCutHeuristic
     from delta.planning.search import astar
     from delta.planning.stubborn import make_pruning
 
     task = _load(pid)
     prune = make_pruning(pruning, task)
+    canonical = orbit_keys(task) if pruning == "orbit" else None
     h = LMCutHeuristic(task)
     record: dict[str, Any] = {"problem": pid, "pruning": pruning, "operators": len(task.operators)}
     used = time.process_time()
@@ -115,7 +117,7 @@ def run_one(pid: str, pruning: str, limit: float) -> dict[str, Any]:
     signal.signal(signal.SIGXCPU, _on_xcpu)
     t0 = time.process_time()
     try:
-        res = astar(task, h, pruning=prune, time_limit=None)
+        res = astar(task, h, pruning=prune, time_limit=None, canonical=canonical)
     except _CpuLimit:
         record.update(status="timeout", cost=None, expanded=None)
     else:

@@ -14,7 +14,7 @@ import sys
 import time
 
 from delta.planning.planner import PlanResult, PlanStatus, PlanTimes, get_planner
-from delta.planning.stubborn import PRUNING_METHODS
+from delta.planning.stubborn import PLANNER_PRUNINGS
 
 EXIT_SOLVED = 0
 EXIT_UNSOLVABLE = 10
@@ -37,7 +37,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--heuristic", choices=_HEURISTICS, default="lmcut")
     parser.add_argument(
         "--pruning",
-        choices=PRUNING_METHODS,
+        choices=PLANNER_PRUNINGS,
         default="none",
         help="optimality-preserving pruning for the native planner (default: none)",
     )

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 from delta.planning.stubborn import PruningStats
 from delta.planning.task import GroundOperator, GroundTask
 
-__all__ = ["SymmetryPruning", "interchangeable_objects"]
+__all__ = ["OrbitKeys", "SymmetryPruning", "interchangeable_objects", "orbit_keys"]
 
 _OpSig = tuple[object, ...]
 
@@ -322,3 +322,95 @@ def _canonical(
             renamed[x] = y
         out.append(y)
     return action, tuple(out)
+
+
+class OrbitKeys:
+    """``keys(state)`` -> a representative of the state's orbit (for orbit search).
+
+    The representative renames the members of every interchangeable object
+    class (:func:`interchangeable_objects`) by sorting them on a *profile*:
+    the patterns of the true facts that mention them (the object itself as
+    ``#``, members of other classes by their class, other objects by name).
+    Renaming objects within their classes is an automorphism of the task, so
+    the representative is a state symmetric to ``state``: both have the same
+    goal distance, and A* may merge all states with one representative
+    (:func:`delta.planning.search.astar` with ``canonical=``) without losing
+    optimality.  Symmetric states get the same representative whenever their
+    profiles tell the members apart (e.g. items whose facts mention no other
+    class member); otherwise they may stay apart, which only merges less.
+    """
+
+    __slots__ = ("_by_args", "_classes", "_facts", "_keep", "_profile", "classes")
+
+    def __init__(self, task: GroundTask, classes: Sequence[tuple[str, ...]] | None = None) -> None:
+        self.classes: list[tuple[str, ...]] = list(
+            interchangeable_objects(task) if classes is None else classes
+        )
+        """The object classes whose members are renamed."""
+        member: dict[str, tuple[int, int]] = {}
+        for ci, cls in enumerate(self.classes):
+            for pos, x in enumerate(cls):
+                member[x] = (ci, pos)
+        self._classes: list[list[str]] = [list(c) for c in self.classes]
+        self._by_args: dict[tuple[str, tuple[str, ...]], int] = {}
+        # facts that mention a class member: (fact id, predicate, args)
+        self._facts: list[tuple[int, str, tuple[str, ...]]] = []
+        # per class, per member: (fact id, pattern id) of the facts mentioning it
+        self._profile: list[list[list[tuple[int, int]]]] = [[[] for _ in c] for c in self.classes]
+        patterns: dict[tuple[str, tuple[str, ...]], int] = {}
+        moving = 0
+        for fid, atom in enumerate(task.facts):
+            args: tuple[str, ...] = atom.args
+            pred: str = atom.predicate
+            self._by_args[(pred, args)] = fid
+            if not any(a in member for a in args):
+                continue
+            moving |= 1 << fid
+            self._facts.append((fid, pred, args))
+            for x in dict.fromkeys(a for a in args if a in member):
+                ci, pos = member[x]
+                shape = tuple(
+                    "#" if a == x else (f"\x00{member[a][0]}" if a in member else a) for a in args
+                )
+                pid = patterns.setdefault((pred, shape), len(patterns))
+                self._profile[ci][pos].append((fid, pid))
+        self._keep = ~moving
+
+    def __call__(self, state: int) -> int:
+        """The representative of ``state``'s orbit (``state`` itself without classes)."""
+        if not self.classes:
+            return state
+        rename: dict[str, str] = {}
+        for ci, members in enumerate(self._classes):
+            profiles = self._profile[ci]
+            keyed: list[tuple[tuple[int, ...], int]] = []
+            for pos in range(len(members)):
+                pids = [pid for fid, pid in profiles[pos] if state >> fid & 1]
+                pids.sort()
+                keyed.append((tuple(pids), pos))
+            keyed.sort()
+            for k, (_, pos) in enumerate(keyed):
+                if pos != k:
+                    rename[members[pos]] = members[k]
+        if not rename:
+            return state
+        out = state & self._keep
+        by_args = self._by_args
+        for fid, pred, args in self._facts:
+            if state >> fid & 1:
+                mapped = tuple([rename.get(a, a) for a in args])
+                out |= 1 << by_args[(pred, mapped)]
+        return out
+
+
+def orbit_keys(task: GroundTask) -> OrbitKeys | None:
+    """:class:`OrbitKeys` for ``task``, or ``None`` when it has no interchangeable objects.
+
+    Like :class:`SymmetryPruning`, tasks with derived predicates or with two
+    operators of the same name and arguments get ``None``.
+    """
+    names = [(op.action, op.args) for op in task.operators]
+    if task.axioms or len(set(names)) != len(names):
+        return None
+    keys = OrbitKeys(task)
+    return keys if keys.classes else None

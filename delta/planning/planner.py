@@ -218,7 +218,9 @@ class NativePlanner:
     ``"ff"``, ``"blind"``).  Plans from A* with an admissible heuristic are
     reported ``SOLVED_OPTIMALLY``.  ``node_limit`` caps the expansions;
     ``pruning`` names an optimality-preserving pruning of
-    :func:`delta.planning.stubborn.make_pruning` (``"none"``, ``"sss"``, ...).
+    :func:`delta.planning.stubborn.make_pruning` (``"none"``, ``"sss"``, ...)
+    or ``"orbit"``: A* merges states that are symmetric under interchangeable
+    objects (orbit search; GBFS ignores it).
     """
 
     def __init__(
@@ -235,11 +237,11 @@ class NativePlanner:
             )
         self.search = search
         self.heuristic = heuristic
-        from delta.planning.stubborn import PRUNING_METHODS
+        from delta.planning.stubborn import PLANNER_PRUNINGS
 
-        if pruning not in PRUNING_METHODS:
+        if pruning not in PLANNER_PRUNINGS:
             raise PipelineError(
-                f"unknown pruning {pruning!r}; expected one of {', '.join(PRUNING_METHODS)}"
+                f"unknown pruning {pruning!r}; expected one of {', '.join(PLANNER_PRUNINGS)}"
             )
         self.node_limit = node_limit
         self.pruning = pruning
@@ -317,20 +319,36 @@ class NativePlanner:
                 message=f"heuristic {self.heuristic!r}: {e}",
             )
         pruning = None
-        if self.pruning != "none":
+        canonical = None
+        if self.pruning == "orbit":
+            if self.search == "astar":
+                from delta.planning._symmetry import orbit_keys
+
+                canonical = orbit_keys(task)
+        elif self.pruning != "none":
             from delta.planning.stubborn import make_pruning
 
             pruning = make_pruning(self.pruning, task)
         remaining = None if time_limit is None else max(time_limit - (time.perf_counter() - t0), 0)
-        run = astar if self.search == "astar" else gbfs
-        sr = run(
-            task,
-            h,
-            time_limit=remaining,
-            node_limit=self.node_limit,
-            memory_limit_mb=memory_limit_mb,
-            pruning=pruning,
-        )
+        if self.search == "astar":
+            sr = astar(
+                task,
+                h,
+                time_limit=remaining,
+                node_limit=self.node_limit,
+                memory_limit_mb=memory_limit_mb,
+                pruning=pruning,
+                canonical=canonical,
+            )
+        else:
+            sr = gbfs(
+                task,
+                h,
+                time_limit=remaining,
+                node_limit=self.node_limit,
+                memory_limit_mb=memory_limit_mb,
+                pruning=pruning,
+            )
         t1 = time.perf_counter()
         optimal = self.search == "astar" and bool(getattr(h, "admissible", False))
         return _result_of(sr, optimal, self.name, PlanTimes(search=t1 - t0, total=t1 - t0))

@@ -374,7 +374,7 @@ def _flat(
     rel, useful = _necessary(task)
     if all_operators:
         useful = list(range(len(ops)))
-    init = AxiomEvaluator(task)(task.initial) if task.axioms else task.initial
+    init = _flat_initial(task)
     transition: Callable[[int, int], int] | None = None
     if task.axioms:
         close = AxiomEvaluator(task)
@@ -421,6 +421,7 @@ def astar(
     node_limit: int | None = None,
     memory_limit_mb: float | None = None,
     pruning: Pruning | None = None,
+    canonical: Callable[[int], int] | None = None,
 ) -> SearchResult:
     """A* search for an optimal plan of ``task`` (optimal if ``heuristic`` is admissible).
 
@@ -430,6 +431,12 @@ def astar(
     ``pruning(state, applicable) -> kept`` filters the applicable operator
     indices of each expanded state (e.g. strong stubborn sets,
     :func:`delta.planning.stubborn.make_pruning`); it must preserve optimality.
+    ``canonical(state) -> representative`` turns on *orbit search*: states
+    with the same representative are merged, which is optimal when every
+    representative is a state symmetric to its input (same goal distance),
+    e.g. :class:`delta.planning._symmetry.OrbitKeys`.  The plan stays a
+    real plan: each recorded step was applied to the real state stored with
+    its parent, and that is the state the next step was expanded from.
     """
     h_fn: Heuristic = heuristic if heuristic is not None else _zero
     limits = _Limits(time_limit, node_limit, memory_limit_mb)
@@ -448,14 +455,15 @@ def astar(
 
     # States are told apart on their necessary facts (the "key", ``s & rel``).
     # key -> (g, h); key -> (parent key, operator index)
-    k0 = init & rel
+    k0 = init & rel if canonical is None else canonical(init & rel)
     # g is an int (costs are ints); h may be any number (a user heuristic).
     gh: dict[int, tuple[int, int | float]] = {k0: (0, h0)}
     parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
     closed: set[int] = set()
     # open list: (f, h) keys in a heap, a FIFO bucket of (g, state) per key
-    buckets: dict[tuple[int | float, int | float], deque[tuple[int, int]]] = {
-        (h0, h0): deque([(0, init)])
+    # open list entries: (g, real state, key)
+    buckets: dict[tuple[int | float, int | float], deque[tuple[int, int, int]]] = {
+        (h0, h0): deque([(0, init, k0)])
     }
     keys: list[tuple[int | float, int | float]] = [(h0, h0)]
     expanded = generated = evaluated = reopened = 0
@@ -467,11 +475,10 @@ def astar(
     while keys:
         key = keys[0]
         bucket = buckets[key]
-        g, s = bucket.popleft()
+        g, s, sk = bucket.popleft()
         if not bucket:
             heapq.heappop(keys)
             del buckets[key]
-        sk = s & rel
         if sk in closed or gh[sk][0] < g:
             continue
         closed.add(sk)
@@ -502,6 +509,8 @@ def astar(
             generated += 1
             ng = g + costs[i]
             tk = t & rel
+            if canonical is not None:
+                tk = canonical(tk)
             old = gh.get(tk)
             if old is None:
                 h = h_fn(t)
@@ -521,10 +530,10 @@ def astar(
             k = (ng + h, h)
             b = buckets.get(k)
             if b is None:
-                buckets[k] = deque([(ng, t)])
+                buckets[k] = deque([(ng, t, tk)])
                 heapq.heappush(keys, k)
             else:
-                b.append((ng, t))
+                b.append((ng, t, tk))
     else:
         res.message = "search space exhausted: no plan exists"
 
@@ -534,7 +543,37 @@ def astar(
     res.reopened = reopened
     res.expanded_until_last_jump = last_jump_expanded
     res.search_time = time.perf_counter() - limits.start
+    if canonical is not None and res.operators is not None and not _replays(task, res.operators):
+        # A key reopened from another real state of its orbit can leave a stale
+        # step behind when the representatives are not exact; never return a
+        # wrong plan: solve again without merging (rare; said in the message).
+        left = None if time_limit is None else max(time_limit - res.search_time, 0.0)
+        again = astar(
+            task,
+            heuristic,
+            time_limit=left,
+            node_limit=node_limit,
+            memory_limit_mb=memory_limit_mb,
+            pruning=pruning,
+        )
+        again.message = "orbit search plan did not replay; solved again without merging"
+        again.search_time += res.search_time
+        return again
     return res
+
+
+def _replays(task: GroundTask, plan: Sequence[GroundOperator]) -> bool:
+    """True if ``plan`` applies step by step from the initial state and reaches the goal."""
+    s = _flat_initial(task)
+    for op in plan:
+        if not op.applicable(s):
+            return False
+        s = task.successor(s, op)
+    return bool(task.is_goal(s))
+
+
+def _flat_initial(task: GroundTask) -> int:
+    return AxiomEvaluator(task)(task.initial) if task.axioms else task.initial
 
 
 def gbfs(

@@ -49,6 +49,7 @@ from typing import Protocol
 from delta.planning.task import GroundTask
 
 __all__ = [
+    "PLANNER_PRUNINGS",
     "PRUNING_METHODS",
     "Pruning",
     "PruningStats",
@@ -59,6 +60,11 @@ __all__ = [
 
 PRUNING_METHODS = ("none", "sss", "symmetry", "sss+symmetry")
 """The names :func:`make_pruning` accepts (``NativePlanner(pruning=...)``)."""
+
+PLANNER_PRUNINGS = (*PRUNING_METHODS, "orbit")
+"""What ``NativePlanner(pruning=...)`` and ``delta plan --pruning`` accept: the
+pruning functions and ``"orbit"``, orbit search (A* merging symmetric states,
+:class:`delta.planning._symmetry.OrbitKeys`)."""
 
 _SSS_MIN_RATIO = 0.2
 _SYMMETRY_MIN_RATIO = 0.01
@@ -202,8 +208,8 @@ class StrongStubbornSets:
                 users_neg[f] |= bit
         self._ach_pos = ach_pos
         self._ach_neg = ach_neg
-        self._goal_pos = list(task.goal)
-        self._goal_neg = list(task.goal_neg)
+        self._goal_pos: list[int] = list(task.goal)
+        self._goal_neg: list[int] = list(task.goal_neg)
         self._interfere: list[int] = []
         if not self.supported:
             return
