@@ -107,7 +107,8 @@ def run_one(pid: str, pruning: str, limit: float) -> dict[str, Any]:
     from delta.planning.stubborn import make_pruning
 
     task = _load(pid)
-    prune = make_pruning(pruning, task)
+    # "orbit" is a search option (merging symmetric states), not a pruning function
+    prune = None if pruning == "orbit" else make_pruning(pruning, task)
     canonical = orbit_keys(task) if pruning == "orbit" else None
     h = LMCutHeuristic(task)
     record: dict[str, Any] = {"problem": pid, "pruning": pruning, "operators": len(task.operators)}
@@ -146,7 +147,7 @@ def _cell(r: dict[str, Any] | None) -> str:
     if r["status"] == "solved":
         ratio = f" p={r['pruned_ratio']:.2f}" if "pruned_ratio" in r else ""
         return f"{r['cost']:>3} {r['expanded']:>8,} {r['cpu_s']:>5.1f}s{ratio}"
-    return f"{r['status']:<8} {r['cpu_s']:>5.1f}s"
+    return f"{r['status']:<8} {r.get('cpu_s', 0.0):>5.1f}s"
 
 
 def print_table(records: list[dict[str, Any]], prunings: list[str], limit: float) -> None:
