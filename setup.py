@@ -10,24 +10,25 @@ skips them and the package is pure Python (same results, slower).
 
 from __future__ import annotations
 
+import ast
 import os
 import sys
+from pathlib import Path
 from typing import Any
 
 from setuptools import setup
 from setuptools.command.build_ext import build_ext
 
-# Keep in sync with delta/_native.py (COMPILED_MODULES).
-COMPILED = [
-    "delta/planning/heuristics/_relaxed.py",
-    "delta/planning/heuristics/lmcut.py",
-    "delta/planning/heuristics/hmax.py",
-    "delta/planning/heuristics/ff.py",
-    "delta/planning/heuristics/blind.py",
-    "delta/planning/search.py",
-    "delta/planning/stubborn.py",
-    "delta/planning/_symmetry.py",
-]
+
+def _compiled_sources() -> list[str]:
+    """The files of ``delta._native.COMPILED_MODULES`` (read without importing delta)."""
+    tree = ast.parse((Path(__file__).parent / "delta" / "_native.py").read_text())
+    for node in tree.body:
+        target = node.target if isinstance(node, ast.AnnAssign) else None
+        if isinstance(target, ast.Name) and target.id == "COMPILED_MODULES" and node.value:
+            names = ast.literal_eval(node.value)
+            return [name.replace(".", "/") + ".py" for name in names]
+    raise RuntimeError("delta/_native.py defines no COMPILED_MODULES")
 
 
 def _pure() -> bool:
@@ -62,7 +63,9 @@ def _ext_modules() -> list[Any]:
     # (imports of the rest are skipped): the build needs no runtime dependency.
     flags = ["--config-file", os.devnull, "--follow-imports=skip", "--ignore-missing-imports"]
     try:
-        return list(mypycify([*flags, *COMPILED], opt_level="3", group_name="delta_native"))
+        return list(
+            mypycify([*flags, *_compiled_sources()], opt_level="3", group_name="delta_native")
+        )
     except (Exception, SystemExit) as exc:  # mypyc reports type errors by exiting
         print(f"delta: mypyc failed ({exc!r}); the planner runs as pure Python", file=sys.stderr)
         return []

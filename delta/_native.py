@@ -32,7 +32,7 @@ from types import ModuleType
 
 __all__ = ["COMPILED_MODULES", "ENV_VAR", "activate", "checkpoint", "is_compiled", "status"]
 
-#: The modules that ``setup.py`` compiles (dotted names; keep in sync with setup.py).
+#: The modules that ``setup.py`` compiles (dotted names; setup.py reads this tuple).
 COMPILED_MODULES: tuple[str, ...] = (
     "delta.planning.heuristics._relaxed",
     "delta.planning.heuristics.lmcut",

@@ -180,6 +180,12 @@ def _classes(swaps: _Swaps) -> list[tuple[str, ...]]:
     return sorted(classes)
 
 
+def _supported(task: GroundTask) -> bool:
+    """Symmetry methods need no derived predicates and unique (name, arguments) operators."""
+    names = {(op.action, op.args) for op in task.operators}
+    return not task.axioms and len(names) == len(task.operators)
+
+
 def interchangeable_objects(task: GroundTask) -> list[tuple[str, ...]]:
     """The classes (of two or more objects) of interchangeable objects of ``task``.
 
@@ -219,11 +225,8 @@ class SymmetryPruning:
         self.check_after = check_after
         self.stats = PruningStats()
         names = [(op.action, op.args) for op in task.operators]
-        unique = len(set(names)) == len(names)
         self._swaps = _Swaps(task)
-        self.classes: list[tuple[str, ...]] = (
-            _classes(self._swaps) if unique and not task.axioms else []
-        )
+        self.classes: list[tuple[str, ...]] = _classes(self._swaps) if _supported(task) else []
         """The interchangeable object classes (each sorted, two or more objects)."""
         self._active = bool(self.classes)
         self._class_of: dict[str, int] = {x: ci for ci, cls in enumerate(self.classes) for x in cls}
@@ -409,8 +412,7 @@ def orbit_keys(task: GroundTask) -> OrbitKeys | None:
     Like :class:`SymmetryPruning`, tasks with derived predicates or with two
     operators of the same name and arguments get ``None``.
     """
-    names = [(op.action, op.args) for op in task.operators]
-    if task.axioms or len(set(names)) != len(names):
+    if not _supported(task):
         return None
     keys = OrbitKeys(task)
     return keys if keys.classes else None

@@ -302,22 +302,13 @@ def _same(new: tuple[Formula, ...], old: tuple[Formula, ...]) -> bool:
     return True
 
 
-def _flat_and(parts: tuple[Formula, ...]) -> bool:
-    """True if ``_conj(parts)`` equals ``And(parts)`` (nothing to flatten or short-cut)."""
+def _already_flat(parts: tuple[Formula, ...], same: type[And | Or], dual: type[And | Or]) -> bool:
+    """True if ``_conj(parts)`` (``same=And, dual=Or``) or ``_disj(parts)`` (``same=Or,
+    dual=And``) equals the plain junction of ``parts``: nothing to flatten or short-cut."""
     if len(parts) == 1:
         return False
     for p in parts:  # noqa: SIM110 - a plain loop is faster here
-        if isinstance(p, And) or (isinstance(p, Or) and not p.parts):
-            return False
-    return True
-
-
-def _flat_or(parts: tuple[Formula, ...]) -> bool:
-    """True if ``_disj(parts)`` equals ``Or(parts)`` (nothing to flatten or short-cut)."""
-    if len(parts) == 1:
-        return False
-    for p in parts:  # noqa: SIM110 - a plain loop is faster here
-        if isinstance(p, Or) or (isinstance(p, And) and not p.parts):
+        if isinstance(p, same) or (isinstance(p, dual) and not p.parts):
             return False
     return True
 
@@ -412,12 +403,12 @@ def _nnf(f: Formula, neg: bool) -> Formula:
         parts = tuple([_nnf(p, neg) for p in f.parts])
         if neg:
             return _disj(parts)
-        return f if _same(parts, f.parts) and _flat_and(parts) else _conj(parts)
+        return f if _same(parts, f.parts) and _already_flat(parts, And, Or) else _conj(parts)
     if isinstance(f, Or):
         parts = tuple([_nnf(p, neg) for p in f.parts])
         if neg:
             return _conj(parts)
-        return f if _same(parts, f.parts) and _flat_or(parts) else _disj(parts)
+        return f if _same(parts, f.parts) and _already_flat(parts, Or, And) else _disj(parts)
     if isinstance(f, Exists):
         body = _nnf(f.body, neg)
         if neg:
@@ -471,10 +462,10 @@ def _static_simplifier(task: NormalTask) -> Callable[[Formula], Formula]:
             return Not(inner)
         if isinstance(f, And):
             parts = tuple([go(p) for p in f.parts])
-            return f if _same(parts, f.parts) and _flat_and(parts) else _conj(parts)
+            return f if _same(parts, f.parts) and _already_flat(parts, And, Or) else _conj(parts)
         if isinstance(f, Or):
             parts = tuple([go(p) for p in f.parts])
-            return f if _same(parts, f.parts) and _flat_or(parts) else _disj(parts)
+            return f if _same(parts, f.parts) and _already_flat(parts, Or, And) else _disj(parts)
         if isinstance(f, Exists | Forall):
             body = go(f.body)
             if body in (TRUE, FALSE):

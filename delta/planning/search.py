@@ -374,10 +374,11 @@ def _flat(
     rel, useful = _necessary(task)
     if all_operators:
         useful = list(range(len(ops)))
-    init = _flat_initial(task)
     transition: Callable[[int, int], int] | None = None
+    init = task.initial
     if task.axioms:
         close = AxiomEvaluator(task)
+        init = close(init)
 
         def transition(s: int, i: int) -> int:
             return close(ops[i].apply(s))
@@ -460,8 +461,7 @@ def astar(
     gh: dict[int, tuple[int, int | float]] = {k0: (0, h0)}
     parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
     closed: set[int] = set()
-    # open list: (f, h) keys in a heap, a FIFO bucket of (g, state) per key
-    # open list entries: (g, real state, key)
+    # open list: (f, h) keys in a heap, a FIFO bucket of (g, real state, key) per key
     buckets: dict[tuple[int | float, int | float], deque[tuple[int, int, int]]] = {
         (h0, h0): deque([(0, init, k0)])
     }
@@ -564,16 +564,12 @@ def astar(
 
 def _replays(task: GroundTask, plan: Sequence[GroundOperator]) -> bool:
     """True if ``plan`` applies step by step from the initial state and reaches the goal."""
-    s = _flat_initial(task)
+    s = task.close(task.initial)
     for op in plan:
         if not op.applicable(s):
             return False
         s = task.successor(s, op)
-    return bool(task.is_goal(s))
-
-
-def _flat_initial(task: GroundTask) -> int:
-    return AxiomEvaluator(task)(task.initial) if task.axioms else task.initial
+    return task.is_goal(s)
 
 
 def gbfs(
