@@ -117,7 +117,12 @@ def run_fd(binary: Path, domain: Path, problem: Path, timeout: float) -> Run:
     )
 
 
-_PP_TIME = re.compile(r"^(\d+-\d+-\d+ \d+:\d+:\d+,\d+) INFO\s+Search (start|end)", re.MULTILINE)
+# pyperplan builds its heuristic between "Grounding end" and "Search start";
+# ours counts building LM-cut as search time, so the pyperplan figure runs
+# from "Grounding end" to "Search end" (heuristic set-up + search) as well.
+_PP_TIME = re.compile(
+    r"^(\d+-\d+-\d+ \d+:\d+:\d+,\d+) INFO\s+(Grounding end|Search end)", re.MULTILINE
+)
 _PP_EXPANDED = re.compile(r"(\d+) Nodes expanded")
 
 
@@ -150,7 +155,7 @@ def run_pyperplan(binary: Path, domain: Path, problem: Path, timeout: float) -> 
         log = proc.stdout + proc.stderr
         soln = Path(str(p) + ".soln")
         stamps = {kind: _stamp(ts) for ts, kind in _PP_TIME.findall(log)}
-        search = stamps["end"] - stamps["start"] if len(stamps) == 2 else None
+        search = stamps["Search end"] - stamps["Grounding end"] if len(stamps) == 2 else None
         m = _PP_EXPANDED.search(log)
         expanded = int(m.group(1)) if m else None
         if not soln.is_file():

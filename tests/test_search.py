@@ -479,3 +479,52 @@ def test_signal_handlers_interrupt_a_long_search() -> None:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
     assert time.perf_counter() - t0 < 5.0
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(strips_ground_tasks(max_facts=8, max_ops=14), st.integers(0, 2**32 - 1))
+def test_lazy_evaluation_expands_like_eager_evaluation(task: GroundTask, seed: int) -> None:
+    """Deferred evaluation keeps the cost and the expansions before the last f-layer."""
+    hstar = goal_distances(task)
+    rng = random.Random(seed)
+    cache: dict[int, float] = {}
+    calls = {"lazy": 0, "eager": 0}
+    mode = "eager"
+
+    def h(s: int) -> float:
+        calls[mode] += 1
+        if s not in cache:
+            hs = hstar.get(s, math.inf)
+            # admissible, mostly informative, sometimes inconsistent
+            cache[s] = hs if hs == math.inf else math.floor(hs * (0.5 + rng.random() / 2))
+        return cache[s]
+
+    eager = astar(task, h, lazy=False)
+    mode = "lazy"
+    lazy = astar(task, h)
+    assert lazy.status is eager.status
+    assert lazy.cost == eager.cost
+    if eager.solved:
+        assert task.is_goal(run_plan(task, lazy.operators or ()))
+        assert sum(o.cost for o in lazy.operators or ()) == eager.cost
+        assert lazy.expanded_until_last_jump == eager.expanded_until_last_jump
+    else:
+        assert lazy.expanded == eager.expanded
+    assert lazy.evaluated <= eager.evaluated
+    assert calls["lazy"] == lazy.evaluated and calls["eager"] == eager.evaluated
+
+
+def test_lazy_evaluation_skips_children_never_reached() -> None:
+    # a star of detours around a perfect path: eager evaluates them all
+    n = 6
+    ops = [op(f"step{i}", [i], [i + 1], [i]) for i in range(n)]
+    ops += [op(f"side{j}", [0], [n + 1 + j], [0]) for j in range(5)]
+    ops += [op(f"back{j}", [n + 1 + j], [n], [n + 1 + j], cost=20) for j in range(5)]
+    task = make_task(n + 6, [0], [n], ops)
+    hstar = goal_distances(task)
+    lazy = astar(task, lambda s: hstar.get(s, math.inf))
+    eager = astar(task, lambda s: hstar.get(s, math.inf), lazy=False)
+    assert lazy.cost == eager.cost == n
+    assert lazy.expanded == eager.expanded == n + 1
+    assert eager.evaluated == 1 + n + 5
+    assert lazy.evaluated == 1 + n

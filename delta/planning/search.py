@@ -423,6 +423,7 @@ def astar(
     memory_limit_mb: float | None = None,
     pruning: Pruning | None = None,
     canonical: Callable[[int], int] | None = None,
+    lazy: bool = True,
 ) -> SearchResult:
     """A* search for an optimal plan of ``task`` (optimal if ``heuristic`` is admissible).
 
@@ -438,6 +439,17 @@ def astar(
     e.g. :class:`delta.planning._symmetry.OrbitKeys`.  The plan stays a
     real plan: each recorded step was applied to the real state stored with
     its parent, and that is the state the next step was expanded from.
+
+    ``lazy`` (the default) defers the heuristic: a new state enters the open
+    list with the admissible estimate ``max(h(parent) - cost, 0)`` and is
+    evaluated only when it comes first.  If its value then raises ``(f, h)``
+    it goes back with the real value, else it is expanded at once.  Nodes are
+    still expanded in order of their real ``(f, h)`` (FIFO among equals), so
+    costs, plans' optimality and the expansions before the last ``f``-layer
+    are those of eager evaluation (``lazy=False``, which evaluates every new
+    state when it is generated, as Fast Downward does); what changes is that
+    the states generated in the last layer and never reached are never
+    evaluated.
     """
     h_fn: Heuristic = heuristic if heuristic is not None else _zero
     limits = _Limits(time_limit, node_limit, memory_limit_mb)
@@ -479,8 +491,25 @@ def astar(
         if not bucket:
             heapq.heappop(keys)
             del buckets[key]
-        if sk in closed or gh[sk][0] < g:
+        og, oh = gh[sk]
+        if og < g or sk in closed:
             continue
+        if oh < 0:
+            # Deferred: evaluate now; expand only if the value keeps (f, h).
+            oh = h_fn(s)
+            evaluated += 1
+            gh[sk] = (g, oh)
+            if oh == inf:
+                continue
+            if oh != key[1] or g + oh != key[0]:
+                k = (g + oh, oh)
+                b = buckets.get(k)
+                if b is None:
+                    buckets[k] = deque([(g, s, sk)])
+                    heapq.heappush(keys, k)
+                else:
+                    b.append((g, s, sk))
+                continue
         closed.add(sk)
         f = key[0]
         if f > last_jump_f:
@@ -513,16 +542,29 @@ def astar(
                 tk = canonical(tk)
             old = gh.get(tk)
             if old is None:
-                h = h_fn(t)
-                evaluated += 1
-                gh[tk] = (ng, h)
-                if h == inf:
-                    continue
+                if lazy:
+                    # Admissible: h(parent) <= cost + h*(child).
+                    h = oh - costs[i]
+                    if h < 0:
+                        h = 0
+                    gh[tk] = (ng, -1)
+                else:
+                    h = h_fn(t)
+                    evaluated += 1
+                    gh[tk] = (ng, h)
+                    if h == inf:
+                        continue
             else:
                 og, h = old
                 if ng >= og or h == inf:
                     continue
-                gh[tk] = (ng, h)
+                if h < 0:
+                    h = oh - costs[i]
+                    if h < 0:
+                        h = 0
+                    gh[tk] = (ng, -1)
+                else:
+                    gh[tk] = (ng, h)
                 if tk in closed:
                     closed.discard(tk)
                     reopened += 1
@@ -555,6 +597,7 @@ def astar(
             node_limit=node_limit,
             memory_limit_mb=memory_limit_mb,
             pruning=pruning,
+            lazy=lazy,
         )
         again.message = "orbit search plan did not replay; solved again without merging"
         again.search_time += res.search_time

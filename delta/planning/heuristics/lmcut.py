@@ -80,10 +80,16 @@ from __future__ import annotations
 
 import math
 from heapq import heappop, heappush
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
 from delta.planning.heuristics._relaxed import INF, RelaxedTask
 from delta.planning.task import GroundTask
+
+if TYPE_CHECKING:
+    # Native 64-bit ints when compiled with mypyc.  Only local variables are
+    # annotated with it, and local annotations are never evaluated, so pure
+    # Python needs no mypy_extensions.
+    from mypy_extensions import i64
 
 __all__ = ["LMCutHeuristic"]
 
@@ -184,6 +190,36 @@ class LMCutHeuristic:
 
     def __call__(self, state: int) -> int | float:
         """The LM-cut value of ``state`` (an int for integer costs)."""
+        # Native ints for the compiled loops (see the import of ``i64``).
+        c: i64
+        f: i64
+        o: i64
+        u: i64
+        nc: i64
+        e: i64
+        p: i64
+        v: i64
+        bv: i64
+        old: i64
+        best: i64
+        s: i64
+        a: i64
+        x: i64
+        y: i64
+        k: i64
+        m: i64
+        hg: i64
+        sc: i64
+        t: i64
+        q: i64
+        n: i64
+        nexto: i64
+        stamp: i64
+        query: i64
+        total: i64
+        hmax0: i64
+        work: i64
+        budget: i64
         rt = self._rt
         init = rt.facts(state)
         # Facts are queued in decreasing id order, so the LIFO bucket pops
@@ -193,15 +229,20 @@ class LMCutHeuristic:
         pre_of = rt.pre_of
         effects = rt.effects
         nf = rt.num_facts
-        # -- h^max from scratch; ``supported[f]`` lists the operators whose
-        # supporter is ``f`` (kept exact below), so the walks never scan all
-        # operators that merely have ``f`` as a precondition.
+        # -- h^max from scratch.  The operators whose supporter is ``f`` form
+        # a doubly linked list (``head[f]`` .. ``tail[f]`` through ``nxt`` and
+        # ``prv``, kept exact below, in the order they were filed), so the
+        # walks never scan all operators that merely have ``f`` as a
+        # precondition, and an evaluation allocates no list per fact.
         hm = [INF] * nf
         unsat = rt.num_pre[:]
         nops = rt.num_ops
         sup = [-1] * nops
         supc = [INF] * nops
-        supported: list[list[int]] = [[] for _ in range(nf)]
+        head = [-1] * nf
+        tail = [-1] * nf
+        nxt = [-1] * nops
+        prv = [-1] * nops
         start = init[:]
         start.append(rt.artificial_pre)
         for f in start:
@@ -216,7 +257,6 @@ class LMCutHeuristic:
                 f = bucket.pop()
                 if hm[f] != c:
                     continue
-                mine = supported[f]
                 for o in pre_of[f]:
                     u = unsat[o] - 1
                     unsat[o] = u
@@ -224,7 +264,13 @@ class LMCutHeuristic:
                         continue
                     sup[o] = f
                     supc[o] = c
-                    mine.append(o)
+                    t = tail[f]
+                    if t < 0:
+                        head[f] = o
+                    else:
+                        nxt[t] = o
+                    prv[o] = t
+                    tail[f] = o
                     nc = c + cost[o]
                     for e in effects[o]:
                         if nc < hm[e]:
@@ -300,8 +346,25 @@ class LMCutHeuristic:
                         for p in tp:
                             if hm[p] == sc and (not zero_ach[p] or gz[p] == stamp):
                                 if p != s:
-                                    supported[s].remove(a)
-                                    supported[p].append(a)
+                                    # move a from s's list to the end of p's
+                                    q = prv[a]
+                                    n = nxt[a]
+                                    if q < 0:
+                                        head[s] = n
+                                    else:
+                                        nxt[q] = n
+                                    if n < 0:
+                                        tail[s] = q
+                                    else:
+                                        prv[n] = q
+                                    t = tail[p]
+                                    if t < 0:
+                                        head[p] = a
+                                    else:
+                                        nxt[t] = a
+                                    prv[a] = t
+                                    nxt[a] = -1
+                                    tail[p] = a
                                     sup[a] = s = p
                                 break
                     if gz[s] != stamp:
@@ -379,7 +442,8 @@ class LMCutHeuristic:
                 for f in todo:
                     bz[f] = stamp
                 while todo:
-                    for o in supported[todo.pop()]:
+                    o = head[todo.pop()]
+                    while o >= 0:
                         es = effects[o]
                         for e in es:
                             if gz[e] == stamp:
@@ -390,7 +454,16 @@ class LMCutHeuristic:
                                 if bz[e] != stamp:
                                     bz[e] = stamp
                                     todo.append(e)
+                        o = nxt[o]
             if self._verify:
+                supported: list[list[int]] = []
+                for f in range(nf):
+                    ops: list[int] = []
+                    o = head[f]
+                    while o >= 0:
+                        ops.append(o)
+                        o = nxt[o]
+                    supported.append(ops)
                 _check_round(rt, start, cost, hm, sup, supported, gz, stamp, cut)
                 self.rounds_verified += 1
             if not cut:  # cannot happen (the goal is reachable); never loop forever
@@ -449,9 +522,10 @@ class LMCutHeuristic:
                     f = bucket.pop()
                     if hm[f] != c:
                         continue
-                    mine = supported[f]
-                    moved = None
-                    for o in mine:
+                    nexto = head[f]
+                    while nexto >= 0:
+                        o = nexto
+                        nexto = nxt[o]
                         old = supc[o]
                         if old <= c:
                             continue
@@ -464,11 +538,24 @@ class LMCutHeuristic:
                                 bv = v
                         if best != f:
                             sup[o] = best
-                            supported[best].append(o)
-                            if moved is None:
-                                moved = [o]
+                            # move o from f's list to the end of best's
+                            q = prv[o]
+                            if q < 0:
+                                head[f] = nexto
                             else:
-                                moved.append(o)
+                                nxt[q] = nexto
+                            if nexto < 0:
+                                tail[f] = q
+                            else:
+                                prv[nexto] = q
+                            t = tail[best]
+                            if t < 0:
+                                head[best] = o
+                            else:
+                                nxt[t] = o
+                            prv[o] = t
+                            nxt[o] = -1
+                            tail[best] = o
                             if bv == old:
                                 continue
                         supc[o] = bv
@@ -485,9 +572,6 @@ class LMCutHeuristic:
                                         heappush(keys, nc)
                                     else:
                                         b.append(e)
-                    if moved is not None:
-                        for o in moved:
-                            mine.remove(o)
                 del buckets[c]
         self._stamp = stamp
         self._query = query
