@@ -142,8 +142,16 @@ class SuccessorGenerator:
         for i in chosen:
             op = self.operators[i]
             entry = (op.pre_mask, op.pre_neg_mask, i)
-            if op.pre:
-                key = min(op.pre, key=lambda f: (count[f], f))
+            pre: tuple[int, ...] = op.pre
+            if pre:
+                # the rarest precondition fact, the smallest id among equals
+                key = pre[0]
+                best = count[key]
+                for f in pre:
+                    c = count[f]
+                    if c < best or (c == best and f < key):
+                        key = f
+                        best = c
                 buckets.setdefault(key, []).append(entry)
             else:
                 always.append(entry)

@@ -145,12 +145,36 @@ class RelaxedTask:
         order = sorted(range(len(ops)), key=lambda i: (ops[i].action, ops[i].args))
         for index in order:
             op = ops[index]
-            pre = _unique([*op.pre, *comp(op.pre_neg)])
-            adds = [*op.add, *comp(set(op.delete).difference(op.add))]
+            opre: tuple[int, ...] = op.pre
+            oneg: tuple[int, ...] = op.pre_neg
+            oadd: tuple[int, ...] = op.add
+            odel: tuple[int, ...] = op.delete
+            pre = list(opre)
+            for f in oneg:
+                if f in negated:
+                    pre.append(n + f)
+            if len(pre) > 1 and len(set(pre)) < len(pre):
+                pre = _unique(pre)
+            adds = list(oadd)
+            if negated:
+                for f in set(odel).difference(oadd):
+                    if f in negated:
+                        adds.append(n + f)
             if not op.cond_effects:
-                r = add(pre, adds, op.cost, index)
-                if r >= 0:
-                    groups[r] = (r,)
+                # The common case, inlined (same result as ``add`` below).
+                pre_set = set(pre)
+                eff_u: list[int] = []
+                for e in adds:
+                    if e not in pre_set and e not in eff_u:
+                        eff_u.append(e)
+                if not eff_u:
+                    continue
+                r = len(pres)
+                pres.append(tuple(sorted(pre, reverse=True)) if pre else (top,))
+                effs.append(tuple(eff_u))
+                costs.append(op.cost)
+                owner.append(index)
+                groups.append((r,))
                 continue
             unconditional = adds
             conditional: list[tuple[list[int], list[int]]] = []
@@ -214,8 +238,11 @@ class RelaxedTask:
         effs = [effs[o] for o in keep]
         costs = [costs[o] for o in keep]
         owner = [owner[o] for o in keep]
-        groups = [tuple(new_id[m] for m in groups[o] if m in new_id) for o in keep]
-        has_groups = has_groups and any(len(g) > 1 for g in groups)
+        if has_groups:
+            groups = [tuple([new_id[m] for m in groups[o] if m in new_id]) for o in keep]
+            has_groups = any(len(g) > 1 for g in groups)
+        else:
+            groups = [(i,) for i in range(len(keep))]
         self.goal_op = len(pres) - 1
 
         nops = len(pres)
