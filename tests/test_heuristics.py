@@ -616,9 +616,10 @@ def test_round_verification_catches_a_wrong_cut() -> None:
         )
 
 
-def test_long_chains_reset_the_round_marks() -> None:
-    # 300 rounds in one evaluation: the zone marks are reset past 250 stamps
-    # (to keep them small ints); every round is verified and values stay exact.
+def test_long_chains_keep_the_round_marks_apart() -> None:
+    # 300 rounds in one evaluation and several evaluations on one heuristic:
+    # the zone marks of old rounds never count as marks of the current one;
+    # every round is verified and values stay exact.
     n = 301
     ops = tuple(op(f"s{i}", (i,), (i + 1,)) for i in range(n - 1))
     t = task(n, (0,), (n - 1,), ops)
@@ -627,3 +628,33 @@ def test_long_chains_reset_the_round_marks() -> None:
     assert h(t.initial) == n - 1
     assert h.rounds_verified == 2 * (n - 1)
     assert h(mask_of((150,))) == n - 1 - 150
+
+
+def test_relaxed_task_vectors_match_its_lists() -> None:
+    """The flat native-int rows LM-cut reads are the list rows, in the same order."""
+    from delta.planning.heuristics._relaxed import RelaxedTask
+
+    ce = GroundConditionalEffect(cond=(1,), cond_neg=(), add=(3,), delete=())
+    ops = (
+        op("a", (0,), (1, 2), delete=(0,)),
+        op("b", (1,), (3,), pre_neg=(2,)),
+        GroundOperator("c", (), (0,), (), (2,), (), 2, (ce,)),
+        op("d", (2, 3), (4,)),
+    )
+    rt = RelaxedTask(task(5, (0,), (4,), ops))
+    assert rt.has_groups
+
+    def rows(start: object, ids: object, n: int) -> list[list[int]]:
+        s = list(start)  # type: ignore[call-overload]
+        v = list(ids)  # type: ignore[call-overload]
+        assert len(s) == n + 1 and s[0] == 0 and s[-1] == len(v)
+        return [v[s[r] : s[r + 1]] for r in range(n)]
+
+    n, m = rt.num_facts, rt.num_ops
+    assert rows(rt.pre_start, rt.pre_ids, m) == [list(p) for p in rt.preconditions]
+    assert rows(rt.eff_start, rt.eff_ids, m) == [list(e) for e in rt.effects]
+    assert rows(rt.pre_of_start, rt.pre_of_ids, n) == [list(p) for p in rt.pre_of]
+    assert rows(rt.ach_start, rt.ach_ids, n) == [list(a) for a in rt.achievers]
+    assert rows(rt.grp_start, rt.grp_ids, m) == [list(g) for g in rt.group]
+    assert list(rt.cost_vec) == rt.base_cost and list(rt.num_pre_vec) == rt.num_pre
+    assert [bool(z) for z in rt.zero_achieved_vec] == rt.zero_achieved

@@ -482,26 +482,29 @@ def test_signal_handlers_interrupt_a_long_search() -> None:
 
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(strips_ground_tasks(max_facts=8, max_ops=14), st.integers(0, 2**32 - 1))
-def test_lazy_evaluation_expands_like_eager_evaluation(task: GroundTask, seed: int) -> None:
-    """Deferred evaluation keeps the cost and the expansions before the last f-layer."""
+@given(
+    strips_ground_tasks(max_facts=8, max_ops=14),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from([0.0, 0.5, 0.8, 1.0]),
+)
+def test_lazy_evaluation_expands_like_eager_evaluation(
+    task: GroundTask, seed: int, alpha: float
+) -> None:
+    """Deferred evaluation keeps the cost; with a consistent heuristic also the
+    expansions before the last f-layer, with fewer or equal evaluations."""
     hstar = goal_distances(task)
-    rng = random.Random(seed)
-    cache: dict[int, float] = {}
     calls = {"lazy": 0, "eager": 0}
     mode = "eager"
 
-    def h(s: int) -> float:
+    def consistent(s: int) -> float:
+        # floor(alpha * h*) with one alpha <= 1 is consistent for integer costs
         calls[mode] += 1
-        if s not in cache:
-            hs = hstar.get(s, math.inf)
-            # admissible, mostly informative, sometimes inconsistent
-            cache[s] = hs if hs == math.inf else math.floor(hs * (0.5 + rng.random() / 2))
-        return cache[s]
+        hs = hstar.get(s, math.inf)
+        return hs if hs == math.inf else math.floor(alpha * hs)
 
-    eager = astar(task, h, lazy=False)
+    eager = astar(task, consistent, lazy=False)
     mode = "lazy"
-    lazy = astar(task, h)
+    lazy = astar(task, consistent)
     assert lazy.status is eager.status
     assert lazy.cost == eager.cost
     if eager.solved:
@@ -512,6 +515,21 @@ def test_lazy_evaluation_expands_like_eager_evaluation(task: GroundTask, seed: i
         assert lazy.expanded == eager.expanded
     assert lazy.evaluated <= eager.evaluated
     assert calls["lazy"] == lazy.evaluated and calls["eager"] == eager.evaluated
+
+    # admissible but inconsistent (a random fraction per state): still optimal
+    rng = random.Random(seed)
+    cache: dict[int, float] = {}
+
+    def inconsistent(s: int) -> float:
+        if s not in cache:
+            hs = hstar.get(s, math.inf)
+            cache[s] = hs if hs == math.inf else math.floor(hs * rng.random())
+        return cache[s]
+
+    a = astar(task, inconsistent)
+    assert a.status is eager.status and a.cost == eager.cost
+    if a.solved:
+        assert task.is_goal(run_plan(task, a.operators or ()))
 
 
 def test_lazy_evaluation_skips_children_never_reached() -> None:

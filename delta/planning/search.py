@@ -453,11 +453,11 @@ def astar(
     evaluated only when it comes first.  If its value then raises ``(f, h)``
     it goes back with the real value, else it is expanded at once.  Nodes are
     still expanded in order of their real ``(f, h)`` (FIFO among equals), so
-    costs, plans' optimality and the expansions before the last ``f``-layer
-    are those of eager evaluation (``lazy=False``, which evaluates every new
-    state when it is generated, as Fast Downward does); what changes is that
-    the states generated in the last layer and never reached are never
-    evaluated.
+    costs and optimality are those of eager evaluation (``lazy=False``, which
+    evaluates every new state when it is generated, as Fast Downward does),
+    and with a consistent heuristic so are the expansions before the last
+    ``f``-layer; what changes is that the states generated in the last layer
+    and never reached are never evaluated.
     """
     h_fn: Heuristic = heuristic if heuristic is not None else _zero
     limits = _Limits(time_limit, node_limit, memory_limit_mb)

@@ -41,13 +41,28 @@ the pure-Python inner loops fast.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Final
+
+from librt.vecs import append, vec
+from mypy_extensions import i64
 
 from delta.errors import UnsupportedFeatureError
 from delta.planning.task import GroundTask
 
 INF: Final = 1 << 60
 """The internal "unreached" cost (an int, so comparisons stay int-int)."""
+
+
+def _csr(rows: Sequence[Sequence[int]]) -> tuple[vec[i64], vec[i64]]:
+    """Rows of ids as one flat vector: row ``r`` is ``ids[start[r]:start[r + 1]]``."""
+    start = vec[i64]([0])
+    ids = vec[i64]()
+    for row in rows:
+        for x in row:
+            ids = append(ids, x)
+        start = append(start, len(ids))
+    return start, ids
 
 
 def _unique(ids: tuple[int, ...] | list[int]) -> list[int]:
@@ -65,24 +80,37 @@ class RelaxedTask:
     """Flat-list delete relaxation of a ground task (see the module docstring)."""
 
     __slots__ = (
+        "ach_ids",
+        "ach_start",
         "achievers",
         "artificial_goal",
         "artificial_pre",
         "base_cost",
         "complement_mask",
         "complement_shift",
+        "cost_vec",
+        "eff_ids",
+        "eff_start",
         "effects",
         "goal_op",
         "group",
+        "grp_ids",
+        "grp_start",
         "has_groups",
         "num_facts",
         "num_ops",
         "num_pre",
+        "num_pre_vec",
         "owner",
+        "pre_ids",
         "pre_of",
+        "pre_of_ids",
+        "pre_of_start",
+        "pre_start",
         "preconditions",
         "unit_cost",
         "zero_achieved",
+        "zero_achieved_vec",
     )
 
     def __init__(self, task: GroundTask) -> None:
@@ -265,6 +293,16 @@ class RelaxedTask:
         self.pre_of = [tuple(x) for x in pre_of]
         self.achievers = [tuple(x) for x in achievers]
         self.zero_achieved = [any(costs[o] == 0 for o in achievers[f]) for f in range(nrf)]
+        # The same lists as flat native-int vectors (the compiled LM-cut
+        # indexes these; row r of X is X_ids[X_start[r]:X_start[r + 1]]).
+        self.pre_start, self.pre_ids = _csr(pres)
+        self.eff_start, self.eff_ids = _csr(effs)
+        self.pre_of_start, self.pre_of_ids = _csr(self.pre_of)
+        self.ach_start, self.ach_ids = _csr(self.achievers)
+        self.grp_start, self.grp_ids = _csr(groups)
+        self.num_pre_vec = vec[i64](self.num_pre)
+        self.cost_vec = vec[i64](costs)
+        self.zero_achieved_vec = vec[i64]([1 if z else 0 for z in self.zero_achieved])
 
     def facts(self, state: int) -> list[int]:
         """The relaxed facts true in ``state``: its facts and the complements of its false ones."""

@@ -80,21 +80,14 @@ from __future__ import annotations
 
 import math
 from heapq import heappop, heappush
-from typing import TYPE_CHECKING, Final
 
-from delta.planning.heuristics._relaxed import INF, RelaxedTask
+from librt.vecs import vec
+from mypy_extensions import i64
+
+from delta.planning.heuristics._relaxed import INF, RelaxedTask, _csr
 from delta.planning.task import GroundTask
 
-if TYPE_CHECKING:
-    # Native 64-bit ints when compiled with mypyc.  Only local variables are
-    # annotated with it, and local annotations are never evaluated, so pure
-    # Python needs no mypy_extensions.
-    from mypy_extensions import i64
-
 __all__ = ["LMCutHeuristic"]
-
-# Zone and search marks are reset when their stamp would pass this (see below).
-_MARK_LIMIT: Final = 250
 
 
 def _check_round(
@@ -169,24 +162,34 @@ class LMCutHeuristic:
     def __init__(
         self, task: GroundTask, *, tie_breaking: bool = True, verify: bool = False
     ) -> None:
-        self._rt = RelaxedTask(task)
+        rt = RelaxedTask(task)
+        self._rt = rt
         self._verify = verify
         self.rounds_verified = 0
-        n = self._rt.num_facts
-        # Zone marks carry the round's stamp, so they need no reset per round.
-        self._goal_zone = [0] * n
-        self._yes = [0] * n
-        self._before_zone = [0] * n
-        self._no = [0] * n
-        self._seen = [0] * n
-        self._query = 0
-        self._op_mark = [0] * self._rt.num_ops
-        self._stamp = 0
+        n = rt.num_facts
+        nops = rt.num_ops
+        # Zone marks carry the round's stamp (a native int that never wraps),
+        # so they need no reset.
+        self._goal_zone = vec[i64]([0] * n)
+        self._yes = vec[i64]([0] * n)
+        self._before_zone = vec[i64]([0] * n)
+        self._no = vec[i64]([0] * n)
+        self._seen = vec[i64]([0] * n)
+        self._query: i64 = 0
+        self._op_mark = vec[i64]([0] * nops)
+        self._group_mark = vec[i64]([0] * nops)
+        self._stamp: i64 = 0
         self._tie_breaking = tie_breaking
         # Preconditions scanned by the goal-zone tie-breaking (none for
         # single-precondition operators or without tie-breaking).
-        self._tb_pre = [p if tie_breaking and len(p) > 1 else () for p in self._rt.preconditions]
-        self._group_mark = [0] * self._rt.num_ops
+        self._tb_start, self._tb_ids = _csr(
+            [p if tie_breaking and len(p) > 1 else () for p in rt.preconditions]
+        )
+        # Initial values, copied (one memcpy each) at every evaluation.
+        self._inf_facts = vec[i64]([INF] * n)
+        self._inf_ops = vec[i64]([INF] * nops)
+        self._none_facts = vec[i64]([-1] * n)
+        self._none_ops = vec[i64]([-1] * nops)
 
     def __call__(self, state: int) -> int | float:
         """The LM-cut value of ``state`` (an int for integer costs)."""
@@ -207,12 +210,13 @@ class LMCutHeuristic:
         x: i64
         y: i64
         k: i64
+        j: i64
+        end: i64
         m: i64
         hg: i64
         sc: i64
         t: i64
         q: i64
-        n: i64
         nexto: i64
         stamp: i64
         query: i64
@@ -220,29 +224,35 @@ class LMCutHeuristic:
         hmax0: i64
         work: i64
         budget: i64
+        top: i64
         rt = self._rt
         init = rt.facts(state)
         # Facts are queued in decreasing id order, so the LIFO bucket pops
         # the artificial precondition first and then increasing ids.
         init.reverse()
-        cost = rt.base_cost[:]
-        pre_of = rt.pre_of
-        effects = rt.effects
-        nf = rt.num_facts
+        cost = rt.cost_vec[:]
+        pre_start = rt.pre_start
+        pre_ids = rt.pre_ids
+        eff_start = rt.eff_start
+        eff_ids = rt.eff_ids
+        pre_of_start = rt.pre_of_start
+        pre_of_ids = rt.pre_of_ids
+        ach_start = rt.ach_start
+        ach_ids = rt.ach_ids
+        nf: i64 = rt.num_facts
         # -- h^max from scratch.  The operators whose supporter is ``f`` form
         # a doubly linked list (``head[f]`` .. ``tail[f]`` through ``nxt`` and
         # ``prv``, kept exact below, in the order they were filed), so the
         # walks never scan all operators that merely have ``f`` as a
         # precondition, and an evaluation allocates no list per fact.
-        hm = [INF] * nf
-        unsat = rt.num_pre[:]
-        nops = rt.num_ops
-        sup = [-1] * nops
-        supc = [INF] * nops
-        head = [-1] * nf
-        tail = [-1] * nf
-        nxt = [-1] * nops
-        prv = [-1] * nops
+        hm = self._inf_facts[:]
+        unsat = rt.num_pre_vec[:]
+        sup = self._none_ops[:]
+        supc = self._inf_ops[:]
+        head = self._none_facts[:]
+        tail = self._none_facts[:]
+        nxt = self._none_ops[:]
+        prv = self._none_ops[:]
         start = init[:]
         start.append(rt.artificial_pre)
         for f in start:
@@ -257,7 +267,8 @@ class LMCutHeuristic:
                 f = bucket.pop()
                 if hm[f] != c:
                     continue
-                for o in pre_of[f]:
+                for k in range(pre_of_start[f], pre_of_start[f + 1]):
+                    o = pre_of_ids[k]
                     u = unsat[o] - 1
                     unsat[o] = u
                     if u:
@@ -272,7 +283,8 @@ class LMCutHeuristic:
                     prv[o] = t
                     tail[f] = o
                     nc = c + cost[o]
-                    for e in effects[o]:
+                    for j in range(eff_start[o], eff_start[o + 1]):
+                        e = eff_ids[j]
                         if nc < hm[e]:
                             hm[e] = nc
                             if nc == c:
@@ -285,18 +297,18 @@ class LMCutHeuristic:
                                 else:
                                     b.append(e)
             del buckets[c]
-        goal = rt.artificial_goal
+        goal: i64 = rt.artificial_goal
         if hm[goal] >= INF:
             return math.inf
-        achievers = rt.achievers
-        preconditions = rt.preconditions
-        group = rt.group
+        grp_start = rt.grp_start
+        grp_ids = rt.grp_ids
         has_groups = rt.has_groups
-        tb_pre = self._tb_pre
+        tb_start = self._tb_start
+        tb_ids = self._tb_ids
         # Unit costs: every cut's minimum cost is 1 (costs are 0 or 1).
         unit = rt.unit_cost
         # zero_ach[f]: f has a zero-cost achiever (costs only decrease).
-        zero_ach = rt.zero_achieved[:]
+        zero_ach = rt.zero_achieved_vec[:]
         gz = self._goal_zone
         yes = self._yes
         no = self._no
@@ -308,27 +320,32 @@ class LMCutHeuristic:
         total = 0
         hmax0 = hm[goal]
         backward = True
-        budget = (nf - hm.count(INF)) >> 1
+        budget = 0
+        for f in range(nf):
+            if hm[f] < INF:
+                budget += 1
+        budget = budget >> 1
         bz = self._before_zone
         while hm[goal]:
             stamp += 1
-            if stamp > _MARK_LIMIT:
-                # Marks stay small ints: CPython shares those, so storing one
-                # into a list allocates nothing (it matters once compiled).
-                for marks in (gz, yes, no, bz, omark, gmark):
-                    marks[:] = [0] * len(marks)
-                stamp = 1
             # -- goal zone V*: backward over zero-cost achievers' supporters
-            # (an explicit stack that visits in the order of the recursion).
-            # In backward mode the walk also collects the cut candidates: the
-            # positive-cost achievers of V*.
+            # (an explicit stack of (fact, next achiever) that visits in the
+            # order of the recursion).  In backward mode the walk also
+            # collects the cut candidates: the positive-cost achievers of V*.
             hg = hm[goal]
-            cut = []
-            pending = []
+            cut: list[int] = []
+            pending: list[int] = []
             gz[goal] = stamp
-            stack = [iter(achievers[goal])]
-            while stack:
-                for a in stack[-1]:
+            zf = [goal]
+            zi = [ach_start[goal]]
+            while zf:
+                top = len(zf) - 1
+                k = zi[top]
+                end = ach_start[zf[top] + 1]
+                pushed = False
+                while k < end:
+                    a = ach_ids[k]
+                    k += 1
                     if cost[a]:
                         if backward and omark[a] != stamp:
                             omark[a] = stamp
@@ -340,23 +357,23 @@ class LMCutHeuristic:
                     s = sup[a]
                     if s < 0:
                         continue
-                    tp = tb_pre[a]
-                    if tp:
+                    if tb_start[a] < tb_start[a + 1]:
                         sc = supc[a]
-                        for p in tp:
+                        for j in range(tb_start[a], tb_start[a + 1]):
+                            p = tb_ids[j]
                             if hm[p] == sc and (not zero_ach[p] or gz[p] == stamp):
                                 if p != s:
                                     # move a from s's list to the end of p's
                                     q = prv[a]
-                                    n = nxt[a]
+                                    nexto = nxt[a]
                                     if q < 0:
-                                        head[s] = n
+                                        head[s] = nexto
                                     else:
-                                        nxt[q] = n
-                                    if n < 0:
+                                        nxt[q] = nexto
+                                    if nexto < 0:
                                         tail[s] = q
                                     else:
-                                        prv[n] = q
+                                        prv[nexto] = q
                                     t = tail[p]
                                     if t < 0:
                                         head[p] = a
@@ -365,14 +382,19 @@ class LMCutHeuristic:
                                     prv[a] = t
                                     nxt[a] = -1
                                     tail[p] = a
-                                    sup[a] = s = p
+                                    sup[a] = p
+                                    s = p
                                 break
                     if gz[s] != stamp:
                         gz[s] = stamp
-                        stack.append(iter(achievers[s]))
+                        zi[top] = k
+                        zf.append(s)
+                        zi.append(ach_start[s])
+                        pushed = True
                         break
-                else:
-                    stack.pop()
+                if not pushed:
+                    zf.pop()
+                    zi.pop()
             # -- the cut: positive-cost achievers of V* whose supporter lies in
             # V0, the facts reachable from the state along supporter edges of
             # operators without effects in V*.  Every reached fact ``y`` with
@@ -393,37 +415,44 @@ class LMCutHeuristic:
                         cut.append(o)
                         continue
                     query += 1
-                    if query > _MARK_LIMIT:
-                        seen[:] = [0] * len(seen)
-                        query = 1
                     seen[x] = query
                     visited = [x]
                     path = [x]
-                    iters = [iter(achievers[x])]
+                    pos = [ach_start[x]]
                     found = False
-                    while iters:
-                        for a in iters[-1]:
+                    while pos:
+                        top = len(pos) - 1
+                        k = pos[top]
+                        end = ach_start[path[top] + 1]
+                        descended = False
+                        while k < end:
+                            a = ach_ids[k]
+                            k += 1
                             y = sup[a]
                             if y < 0 or seen[y] == query or no[y] == stamp or gz[y] == stamp:
                                 continue
-                            for e in effects[a]:
-                                if gz[e] == stamp:
+                            hits = False
+                            for j in range(eff_start[a], eff_start[a + 1]):
+                                if gz[eff_ids[j]] == stamp:
+                                    hits = True
                                     break
-                            else:
-                                if hm[y] < hg or yes[y] == stamp:
-                                    found = True
-                                    break
-                                seen[y] = query
-                                visited.append(y)
-                                path.append(y)
-                                iters.append(iter(achievers[y]))
+                            if hits:
+                                continue
+                            if hm[y] < hg or yes[y] == stamp:
+                                found = True
                                 break
-                        else:
-                            iters.pop()
-                            path.pop()
-                            continue
+                            seen[y] = query
+                            visited.append(y)
+                            path.append(y)
+                            pos[top] = k
+                            pos.append(ach_start[y])
+                            descended = True
+                            break
                         if found:
                             break
+                        if not descended:
+                            pos.pop()
+                            path.pop()
                     if found:
                         for y in path:
                             yes[y] = stamp
@@ -444,28 +473,22 @@ class LMCutHeuristic:
                 while todo:
                     o = head[todo.pop()]
                     while o >= 0:
-                        es = effects[o]
-                        for e in es:
-                            if gz[e] == stamp:
-                                cut.append(o)
+                        hits = False
+                        for j in range(eff_start[o], eff_start[o + 1]):
+                            if gz[eff_ids[j]] == stamp:
+                                hits = True
                                 break
+                        if hits:
+                            cut.append(o)
                         else:
-                            for e in es:
+                            for j in range(eff_start[o], eff_start[o + 1]):
+                                e = eff_ids[j]
                                 if bz[e] != stamp:
                                     bz[e] = stamp
                                     todo.append(e)
                         o = nxt[o]
             if self._verify:
-                supported: list[list[int]] = []
-                for f in range(nf):
-                    ops: list[int] = []
-                    o = head[f]
-                    while o >= 0:
-                        ops.append(o)
-                        o = nxt[o]
-                    supported.append(ops)
-                _check_round(rt, start, cost, hm, sup, supported, gz, stamp, cut)
-                self.rounds_verified += 1
+                self._check(start, cost, hm, sup, head, nxt, stamp, cut)
             if not cut:  # cannot happen (the goal is reachable); never loop forever
                 break
             # -- cost reduction.
@@ -478,9 +501,10 @@ class LMCutHeuristic:
                         m = cost[o]
             total += m
             if has_groups:
-                changed = []
+                changed: list[int] = []
                 for o in cut:
-                    for c in group[o]:
+                    for j in range(grp_start[o], grp_start[o + 1]):
+                        c = grp_ids[j]
                         if gmark[c] != stamp:
                             gmark[c] = stamp
                             cost[c] -= m
@@ -495,14 +519,14 @@ class LMCutHeuristic:
             keys = []
             for o in changed:
                 k = cost[o]
-                es = effects[o]
                 if not k:
-                    for e in es:
-                        zero_ach[e] = True
+                    for j in range(eff_start[o], eff_start[o + 1]):
+                        zero_ach[eff_ids[j]] = 1
                 if sup[o] < 0:
                     continue
                 nc = supc[o] + k
-                for e in es:
+                for j in range(eff_start[o], eff_start[o + 1]):
+                    e = eff_ids[j]
                     if nc < hm[e]:
                         hm[e] = nc
                         if nc > hg:
@@ -531,7 +555,8 @@ class LMCutHeuristic:
                             continue
                         best = f
                         bv = c
-                        for p in preconditions[o]:
+                        for j in range(pre_start[o], pre_start[o + 1]):
+                            p = pre_ids[j]
                             v = hm[p]
                             if v > bv:
                                 best = p
@@ -560,7 +585,8 @@ class LMCutHeuristic:
                                 continue
                         supc[o] = bv
                         nc = bv + cost[o]
-                        for e in effects[o]:
+                        for j in range(eff_start[o], eff_start[o + 1]):
+                            e = eff_ids[j]
                             if nc < hm[e]:
                                 hm[e] = nc
                                 if nc == c:
@@ -579,3 +605,37 @@ class LMCutHeuristic:
         # reduction can lose to h^max (an operator needed twice), and the
         # maximum of two admissible estimates is admissible.
         return total if total >= hmax0 else hmax0
+
+    def _check(
+        self,
+        start: list[int],
+        cost: vec[i64],
+        hm: vec[i64],
+        sup: vec[i64],
+        head: vec[i64],
+        nxt: vec[i64],
+        stamp: i64,
+        cut: list[int],
+    ) -> None:
+        """Run :func:`_check_round` on plain lists (``verify=True``)."""
+        supported: list[list[int]] = []
+        for f in range(len(head)):
+            ops: list[int] = []
+            o = head[f]
+            while o >= 0:
+                ops.append(o)
+                o = nxt[o]
+            supported.append(ops)
+        gz = [int(x) for x in self._goal_zone]
+        _check_round(
+            self._rt,
+            start,
+            [int(x) for x in cost],
+            [int(x) for x in hm],
+            [int(x) for x in sup],
+            supported,
+            gz,
+            stamp,
+            cut,
+        )
+        self.rounds_verified += 1
