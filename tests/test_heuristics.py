@@ -658,3 +658,26 @@ def test_relaxed_task_vectors_match_its_lists() -> None:
     assert rows(rt.grp_start, rt.grp_ids, m) == [list(g) for g in rt.group]
     assert list(rt.cost_vec) == rt.base_cost and list(rt.num_pre_vec) == rt.num_pre
     assert [bool(z) for z in rt.zero_achieved_vec] == rt.zero_achieved
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tasks())
+def test_lmcut_scales_with_huge_costs(t: GroundTask) -> None:
+    """Costs too large for the dense bucket array (sparse queue) give scaled values."""
+    from dataclasses import replace
+
+    k = 100_003
+    big = replace(t, operators=tuple(replace(o, cost=o.cost * k) for o in t.operators))
+    small_h = LMCutHeuristic(t)
+    big_h = LMCutHeuristic(big, verify=True)
+    # any relevant positive-cost operator puts the sum past the dense limit
+    assert big_h._queue._dense == (sum(big_h._rt.base_cost) < (1 << 16))
+    assert big_h._queue._dense == (sum(small_h._rt.base_cost) == 0)
+    s = t.initial
+    for _ in range(6):
+        hs = small_h(s)
+        assert big_h(s) == (hs if hs == math.inf else hs * k)
+        app = [o for o in t.operators if o.applicable(s)]
+        if not app:
+            break
+        s = t.successor(s, app[0])

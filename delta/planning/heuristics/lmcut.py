@@ -81,7 +81,7 @@ from __future__ import annotations
 import math
 from heapq import heappop, heappush
 
-from librt.vecs import vec
+from librt.vecs import append, vec
 from mypy_extensions import i64
 
 from delta.planning.heuristics._relaxed import INF, RelaxedTask, _csr
@@ -146,6 +146,92 @@ def _check_round(
         raise AssertionError(f"cut {cut} has a free operator or is empty")
 
 
+# Keys (h^max values) below this get a dense array of bucket heads.
+_DENSE_KEYS = 1 << 16
+
+
+class _BucketQueue:
+    """h^max's priority queue: LIFO buckets of facts, taken in increasing key order.
+
+    Entries live in two native-int vectors (the fact, and the entry below it
+    in the same bucket); each bucket is a stack whose top is ``heads[key]``
+    (a dense vector when every key is below :data:`_DENSE_KEYS`, else a
+    dict).  A heap holds the keys of the buckets that became non-empty (a
+    key can be in it twice; empty ones are skipped).  The pop order is that
+    of a dict of Python lists used as stacks, so the tie-breaking is too.
+    """
+
+    __slots__ = ("_dense", "_facts", "_heads", "_keys", "_links", "_sparse", "key")
+
+    def __init__(self, bound: int) -> None:
+        self._dense = bound < _DENSE_KEYS
+        self._heads = vec[i64]([-1] * (bound + 1 if self._dense else 0))
+        self._sparse: dict[int, int] = {}
+        self._facts = vec[i64]()
+        self._links = vec[i64]()
+        self._keys: list[int] = []
+        self.key: i64 = 0
+        """The current key (set by :meth:`next_key`)."""
+
+    def push(self, key: i64, fact: i64) -> None:
+        """Put ``fact`` on top of bucket ``key``."""
+        h: i64
+        if self._dense:
+            h = self._heads[key]
+            self._heads[key] = len(self._facts)
+        else:
+            h = self._sparse.get(key, -1)
+            self._sparse[key] = len(self._facts)
+        if h < 0:
+            heappush(self._keys, key)
+        self._facts = append(self._facts, fact)
+        self._links = append(self._links, h)
+
+    def pop(self, key: i64) -> i64:
+        """Take the top fact of bucket ``key``; -1 when it is empty."""
+        h: i64
+        if self._dense:
+            h = self._heads[key]
+            if h < 0:
+                return -1
+            self._heads[key] = self._links[h]
+        else:
+            h = self._sparse.get(key, -1)
+            if h < 0:
+                return -1
+            self._sparse[key] = self._links[h]
+        return self._facts[h]
+
+    def next_key(self) -> bool:
+        """Set :attr:`key` to the smallest key with a non-empty bucket; False if none."""
+        k: i64
+        while self._keys:
+            k = heappop(self._keys)
+            if self._dense:
+                if self._heads[k] >= 0:
+                    self.key = k
+                    return True
+            elif self._sparse.get(k, -1) >= 0:
+                self.key = k
+                return True
+        return False
+
+    def clear(self) -> None:
+        """Empty every bucket."""
+        k: i64
+        if self._dense:
+            # the buckets still queued, and the current one (a caller may
+            # stop before emptying it)
+            for k in self._keys:
+                self._heads[k] = -1
+            self._heads[self.key] = -1
+        else:
+            self._sparse.clear()
+        self._keys.clear()
+        self._facts = vec[i64]()
+        self._links = vec[i64]()
+
+
 class LMCutHeuristic:
     """LM-cut: ``h = LMCutHeuristic(task); h(state)`` -> int, or ``math.inf`` for a dead end.
 
@@ -190,6 +276,8 @@ class LMCutHeuristic:
         self._inf_ops = vec[i64]([INF] * nops)
         self._none_facts = vec[i64]([-1] * n)
         self._none_ops = vec[i64]([-1] * nops)
+        # No h^max value exceeds the sum of all costs (costs only go down).
+        self._queue = _BucketQueue(sum(rt.base_cost))
 
     def __call__(self, state: int) -> int | float:
         """The LM-cut value of ``state`` (an int for integer costs)."""
@@ -257,14 +345,16 @@ class LMCutHeuristic:
         start.append(rt.artificial_pre)
         for f in start:
             hm[f] = 0
-        bucket = start[:]
-        buckets: dict[int, list[int]] = {0: bucket}
-        keys = [0]
-        while keys:
-            c = heappop(keys)
-            bucket = buckets[c]
-            while bucket:
-                f = bucket.pop()
+        queue = self._queue
+        queue.clear()
+        for f in start:
+            queue.push(0, f)
+        while queue.next_key():
+            c = queue.key
+            while True:
+                f = queue.pop(c)
+                if f < 0:
+                    break
                 if hm[f] != c:
                     continue
                 for k in range(pre_of_start[f], pre_of_start[f + 1]):
@@ -287,16 +377,7 @@ class LMCutHeuristic:
                         e = eff_ids[j]
                         if nc < hm[e]:
                             hm[e] = nc
-                            if nc == c:
-                                bucket.append(e)
-                            else:
-                                b = buckets.get(nc)
-                                if b is None:
-                                    buckets[nc] = [e]
-                                    heappush(keys, nc)
-                                else:
-                                    b.append(e)
-            del buckets[c]
+                            queue.push(nc, e)
         goal: i64 = rt.artificial_goal
         if hm[goal] >= INF:
             return math.inf
@@ -515,8 +596,7 @@ class LMCutHeuristic:
                     cost[o] -= m
             # -- incremental h^max: costs only went down.  Facts above the
             # goal's value are updated but not queued (see the module docstring).
-            buckets = {}
-            keys = []
+            queue.clear()
             for o in changed:
                 k = cost[o]
                 if not k:
@@ -531,19 +611,15 @@ class LMCutHeuristic:
                         hm[e] = nc
                         if nc > hg:
                             continue
-                        b = buckets.get(nc)
-                        if b is None:
-                            buckets[nc] = [e]
-                            heappush(keys, nc)
-                        else:
-                            b.append(e)
-            while keys:
-                c = heappop(keys)
+                        queue.push(nc, e)
+            while queue.next_key():
+                c = queue.key
                 if c > hm[goal]:
                     break
-                bucket = buckets[c]
-                while bucket:
-                    f = bucket.pop()
+                while True:
+                    f = queue.pop(c)
+                    if f < 0:
+                        break
                     if hm[f] != c:
                         continue
                     nexto = head[f]
@@ -589,16 +665,8 @@ class LMCutHeuristic:
                             e = eff_ids[j]
                             if nc < hm[e]:
                                 hm[e] = nc
-                                if nc == c:
-                                    bucket.append(e)
-                                elif nc <= hm[goal]:
-                                    b = buckets.get(nc)
-                                    if b is None:
-                                        buckets[nc] = [e]
-                                        heappush(keys, nc)
-                                    else:
-                                        b.append(e)
-                del buckets[c]
+                                if nc == c or nc <= hm[goal]:
+                                    queue.push(nc, e)
         self._stamp = stamp
         self._query = query
         # Without cost groups LM-cut >= h^max always; with them the group-wide
