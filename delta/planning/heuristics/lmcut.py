@@ -637,6 +637,10 @@ class LMCutHeuristic:
                             if v > bv:
                                 best = p
                                 bv = v
+                                # Values only go down, so none exceeds the
+                                # old maximum: the first to reach it wins.
+                                if v >= old:
+                                    break
                         if best != f:
                             sup[o] = best
                             # move o from f's list to the end of best's
