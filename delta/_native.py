@@ -16,6 +16,12 @@ A compiled module is *not* used, and the source file is imported instead, when
 
 All compiled modules fall back together because compiled modules call each
 other's native classes directly.  :func:`status` reports what is in use.
+
+Run from source, the modules' ``from librt.vecs import ...`` resolves to
+:mod:`delta._vecs`, a list-backed stand-in: ``librt``'s native-int vectors
+are what make the compiled code fast, but interpreted they are slower than
+lists.  Only these modules see the stand-in (``sys.modules`` is restored
+right after each one is executed).
 """
 
 from __future__ import annotations
@@ -70,6 +76,27 @@ def _paths(name: str) -> tuple[Path, list[Path]]:
     return source, compiled
 
 
+class _SourceLoader(importlib.machinery.SourceFileLoader):
+    """Executes a planner module from source with ``librt.vecs`` mapped to :mod:`delta._vecs`."""
+
+    def exec_module(self, module: ModuleType) -> None:
+        from delta import _vecs
+
+        saved = {name: sys.modules.get(name) for name in ("librt", "librt.vecs")}
+        if saved["librt"] is None:
+            # librt itself may be absent (it is only needed compiled)
+            sys.modules["librt"] = ModuleType("librt")
+        sys.modules["librt.vecs"] = _vecs
+        try:
+            super().exec_module(module)
+        finally:
+            for name, old in saved.items():
+                if old is None:
+                    sys.modules.pop(name, None)
+                else:
+                    sys.modules[name] = old
+
+
 class _SourceFinder(importlib.abc.MetaPathFinder):
     """Finds the listed modules' ``.py`` files ahead of their compiled copies."""
 
@@ -85,7 +112,7 @@ class _SourceFinder(importlib.abc.MetaPathFinder):
         if fullname not in self._names:
             return None
         source, _ = _paths(fullname)
-        loader = importlib.machinery.SourceFileLoader(fullname, str(source))
+        loader = _SourceLoader(fullname, str(source))
         return importlib.util.spec_from_file_location(fullname, source, loader=loader)
 
 
@@ -117,6 +144,8 @@ def activate() -> None:
         return
     have = [n for n in COMPILED_MODULES if _paths(n)[1]]
     if not have:
+        if not any(n in sys.modules for n in COMPILED_MODULES):
+            sys.meta_path.insert(0, _SourceFinder(COMPILED_MODULES))
         _state.update(dict.fromkeys(COMPILED_MODULES, "source (not compiled)"))
         return
     reason = ""

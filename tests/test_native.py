@@ -129,3 +129,48 @@ def test_source_finder_serves_only_the_listed_modules(tmp_path: Path) -> None:
     assert spec is not None and spec.origin is not None
     assert spec.origin.endswith(os.path.join("delta", "planning", "search.py"))
     assert finder.find_spec("delta.planning.grounding", None) is None
+
+
+_VECS_PROBE = textwrap.dedent(
+    """
+    import json, sys
+    import delta
+    from delta.planning.heuristics import _relaxed, lmcut
+    import delta._vecs as shim
+    before = sys.modules.get("librt.vecs")
+    import librt.vecs as real
+    print(json.dumps({
+        "lmcut_uses_shim": lmcut.vec is shim.vec,
+        "relaxed_uses_shim": _relaxed.append is shim.append,
+        "left_in_sys_modules": before is not None and before is shim,
+        "real_is_librt": real is not shim,
+    }))
+    """
+)
+
+
+def test_source_modules_get_list_vectors_and_nothing_else_does() -> None:
+    env = dict(os.environ)
+    env[native.ENV_VAR] = "1"
+    proc = subprocess.run(
+        [sys.executable, "-c", _VECS_PROBE], capture_output=True, text=True, env=env, check=False
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    data = json.loads(proc.stdout)
+    assert data == {
+        "lmcut_uses_shim": True,
+        "relaxed_uses_shim": True,
+        "left_in_sys_modules": False,
+        "real_is_librt": True,
+    }
+
+
+def test_list_vectors_behave_like_the_calls_the_planner_makes() -> None:
+    from delta import _vecs
+
+    v = _vecs.vec[int]([1, 2, 3])
+    w = v[:]
+    w[0] = 9
+    assert v == [1, 2, 3] and w == [9, 2, 3]
+    assert _vecs.append(_vecs.vec[int](), 4) == [4]
+    assert list(_vecs.vec[int](range(3))) == [0, 1, 2] and len(v) == 3
