@@ -422,6 +422,21 @@ def _extract(
     return tuple(path)
 
 
+def _push(
+    buckets: dict[tuple[int | float, int | float], deque[tuple[int, int, int]]],
+    keys: list[tuple[int | float, int | float]],
+    key: tuple[int | float, int | float],
+    entry: tuple[int, int, int],
+) -> None:
+    """Append ``entry`` to the FIFO bucket of ``key`` in A*'s open list."""
+    b = buckets.get(key)
+    if b is None:
+        buckets[key] = deque([entry])
+        heapq.heappush(keys, key)
+    else:
+        b.append(entry)
+
+
 def astar(
     task: GroundTask,
     heuristic: Heuristic | None = None,
@@ -510,13 +525,7 @@ def astar(
             if oh == inf:
                 continue
             if oh != key[1] or g + oh != key[0]:
-                k = (g + oh, oh)
-                b = buckets.get(k)
-                if b is None:
-                    buckets[k] = deque([(g, s, sk)])
-                    heapq.heappush(keys, k)
-                else:
-                    b.append((g, s, sk))
+                _push(buckets, keys, (g + oh, oh), (g, s, sk))
                 continue
         closed.add(sk)
         f = key[0]
@@ -577,13 +586,7 @@ def astar(
                     closed.discard(tk)
                     reopened += 1
             parents[tk] = (sk, i)
-            k = (ng + h, h)
-            b = buckets.get(k)
-            if b is None:
-                buckets[k] = deque([(ng, t, tk)])
-                heapq.heappush(keys, k)
-            else:
-                b.append((ng, t, tk))
+            _push(buckets, keys, (ng + h, h), (ng, t, tk))
     else:
         res.message = "search space exhausted: no plan exists"
 

@@ -150,6 +150,30 @@ def _check_round(
 _DENSE_KEYS = 1 << 16
 
 
+def _relink(
+    o: i64, old: i64, new: i64, head: vec[i64], tail: vec[i64], nxt: vec[i64], prv: vec[i64]
+) -> None:
+    """Move operator ``o`` from supporter ``old``'s linked list to the end of ``new``'s."""
+    q = prv[o]
+    n = nxt[o]
+    if q < 0:
+        head[old] = n
+    else:
+        nxt[q] = n
+    if n < 0:
+        tail[old] = q
+    else:
+        prv[n] = q
+    t = tail[new]
+    if t < 0:
+        head[new] = o
+    else:
+        nxt[t] = o
+    prv[o] = t
+    nxt[o] = -1
+    tail[new] = o
+
+
 class _BucketQueue:
     """h^max's priority queue: LIFO buckets of facts, taken in increasing key order.
 
@@ -304,7 +328,6 @@ class LMCutHeuristic:
         hg: i64
         sc: i64
         t: i64
-        q: i64
         nexto: i64
         stamp: i64
         query: i64
@@ -444,25 +467,7 @@ class LMCutHeuristic:
                             p = tb_ids[j]
                             if hm[p] == sc and (not zero_ach[p] or gz[p] == stamp):
                                 if p != s:
-                                    # move a from s's list to the end of p's
-                                    q = prv[a]
-                                    nexto = nxt[a]
-                                    if q < 0:
-                                        head[s] = nexto
-                                    else:
-                                        nxt[q] = nexto
-                                    if nexto < 0:
-                                        tail[s] = q
-                                    else:
-                                        prv[nexto] = q
-                                    t = tail[p]
-                                    if t < 0:
-                                        head[p] = a
-                                    else:
-                                        nxt[t] = a
-                                    prv[a] = t
-                                    nxt[a] = -1
-                                    tail[p] = a
+                                    _relink(a, s, p, head, tail, nxt, prv)
                                     sup[a] = p
                                     s = p
                                 break
@@ -643,24 +648,7 @@ class LMCutHeuristic:
                                     break
                         if best != f:
                             sup[o] = best
-                            # move o from f's list to the end of best's
-                            q = prv[o]
-                            if q < 0:
-                                head[f] = nexto
-                            else:
-                                nxt[q] = nexto
-                            if nexto < 0:
-                                tail[f] = q
-                            else:
-                                prv[nexto] = q
-                            t = tail[best]
-                            if t < 0:
-                                head[best] = o
-                            else:
-                                nxt[t] = o
-                            prv[o] = t
-                            nxt[o] = -1
-                            tail[best] = o
+                            _relink(o, f, best, head, tail, nxt, prv)
                             if bv == old:
                                 continue
                         supc[o] = bv
