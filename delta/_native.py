@@ -48,6 +48,7 @@ COMPILED_MODULES: tuple[str, ...] = (
     "delta.planning.search",
     "delta.planning.stubborn",
     "delta.planning._symmetry",
+    "delta.planning._datalog",
 )
 
 #: Set to ``1`` to run every planner module from its Python source.

@@ -160,7 +160,7 @@ def test_caches_are_bounded(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(normalize_mod, "CACHE_SIZE", 2)
     monkeypatch.setattr(grounding, "RULES_CACHE_SIZE", 2)
     monkeypatch.setattr(grounding, "OPS_CACHE_SIZE", 3)
-    monkeypatch.setattr(datalog, "PLAN_CACHE_SIZE", 5)
+    monkeypatch.setattr(grounding, "PLAN_CACHE_SIZE", 5)
     d = parse_domain(DOMAIN)
     base = chain()[0]
     problems = []
@@ -220,7 +220,7 @@ def test_threads_share_the_caches_safely(monkeypatch: pytest.MonkeyPatch) -> Non
     monkeypatch.setattr(normalize_mod, "CACHE_SIZE", 1)  # constant eviction
     monkeypatch.setattr(grounding, "RULES_CACHE_SIZE", 1)
     monkeypatch.setattr(grounding, "OPS_CACHE_SIZE", 2)
-    monkeypatch.setattr(datalog, "PLAN_CACHE_SIZE", 3)
+    monkeypatch.setattr(grounding, "PLAN_CACHE_SIZE", 3)
     d = parse_domain(DOMAIN)
     base = chain()
     extra = replace(base[0], objects=(*base[0].objects, replace(base[0].objects[1], name="x")))

@@ -11,8 +11,9 @@ chosen greedily (bound arguments first, then small relations).
 Each plan is compiled once into a chain of closures (one per step, bound to
 the relation and index objects), which enumerate the same bindings in the
 same order as the interpreter :meth:`Engine.join`.  Plans are memoised across
-engines by rule and relation sizes (:data:`PLAN_CACHE_SIZE` entries), so a
-chain of sub-problems that reuses its rules also reuses their plans.
+engines by rule and relation sizes (at most ``Engine.plan_cache_size``
+entries, set by the caller), so a chain of sub-problems that reuses its rules
+also reuses their plans.
 """
 
 from __future__ import annotations
@@ -57,7 +58,8 @@ class Rule:
 
 Step = tuple[Any, ...]
 
-#: Most join plans kept across engines (rules reused for a chain of sub-problems).
+#: Default for the most join plans kept across engines (rules reused for a
+#: chain of sub-problems); grounding passes its own ``PLAN_CACHE_SIZE``.
 PLAN_CACHE_SIZE = 4096
 _plan_cache: dict[tuple[int, int, tuple[int, ...]], tuple[Rule, tuple[Step, ...]]] = {}
 _JoinFn = Callable[[list[Any], list[Args]], None]
@@ -79,8 +81,9 @@ def make_room(cache: dict[Any, Any], limit: int) -> None:
 class Engine:
     """Relations, indexes and the fixpoint loop."""
 
-    def __init__(self, fluent: Iterable[str]) -> None:
+    def __init__(self, fluent: Iterable[str], plan_cache_size: int = PLAN_CACHE_SIZE) -> None:
         self.fluent = set(fluent)
+        self.plan_cache_size = plan_cache_size
         self.rel: dict[str, set[Args]] = {}
         self.lst: dict[str, list[Args]] = {}
         self.indexes: dict[str, dict[tuple[int, ...], dict[Args, list[Args]]]] = {}
@@ -285,7 +288,7 @@ class Engine:
                     self.ensure(step[1])
             return steps
         steps = self._plan(rule, atoms, bound, estimates)
-        make_room(_plan_cache, PLAN_CACHE_SIZE)
+        make_room(_plan_cache, self.plan_cache_size)
         _plan_cache[key] = (rule, steps)
         return steps
 

@@ -166,6 +166,8 @@ _ops_cache: dict[int, _CachedOps] = {}
 
 #: Most schema tuples whose reachability rules are kept.
 RULES_CACHE_SIZE = 16
+#: Most Datalog join plans kept across sub-problems (the engine's plan cache).
+PLAN_CACHE_SIZE = 4096
 _rules_cache: dict[int, _CachedRules] = {}
 
 
@@ -242,7 +244,9 @@ class _Grounder:
         self.fluent_preds = fluent
         self.act_pred = [f"%act:{i}" for i in range(len(task.actions))]
         self.ax_pred = [f"%ax:{i}" for i in range(len(task.axioms))]
-        self.engine = Engine(fluent | set(self.act_pred) | set(self.ax_pred))
+        self.engine = Engine(
+            fluent | set(self.act_pred) | set(self.ax_pred), plan_cache_size=PLAN_CACHE_SIZE
+        )
         self.fact_ids: dict[Atom, int] = {}
         self.ids: dict[tuple[str, tuple[str, ...]], int] = {}
         self.by_pred: dict[str, dict[tuple[str, ...], int]] = {}
