@@ -185,14 +185,16 @@ class _BucketQueue:
     of a dict of Python lists used as stacks, so the tie-breaking is too.
     """
 
-    __slots__ = ("_dense", "_facts", "_heads", "_keys", "_links", "_sparse", "key")
+    __slots__ = ("_dense", "_facts", "_heads", "_keys", "_links", "_size", "_sparse", "key")
 
     def __init__(self, bound: int) -> None:
         self._dense = bound < _DENSE_KEYS
         self._heads = vec[i64]([-1] * (bound + 1 if self._dense else 0))
         self._sparse: dict[int, int] = {}
+        # entries 0 .. _size - 1 are live; the vectors only grow (reused)
         self._facts = vec[i64]()
         self._links = vec[i64]()
+        self._size: i64 = 0
         self._keys: list[int] = []
         self.key: i64 = 0
         """The current key (set by :meth:`next_key`)."""
@@ -202,14 +204,20 @@ class _BucketQueue:
         h: i64
         if self._dense:
             h = self._heads[key]
-            self._heads[key] = len(self._facts)
+            self._heads[key] = self._size
         else:
             h = self._sparse.get(key, -1)
-            self._sparse[key] = len(self._facts)
+            self._sparse[key] = self._size
         if h < 0:
             heappush(self._keys, key)
-        self._facts = append(self._facts, fact)
-        self._links = append(self._links, h)
+        idx = self._size
+        if idx < len(self._facts):
+            self._facts[idx] = fact
+            self._links[idx] = h
+        else:
+            self._facts = append(self._facts, fact)
+            self._links = append(self._links, h)
+        self._size = idx + 1
 
     def pop(self, key: i64) -> i64:
         """Take the top fact of bucket ``key``; -1 when it is empty."""
@@ -252,8 +260,7 @@ class _BucketQueue:
         else:
             self._sparse.clear()
         self._keys.clear()
-        self._facts = vec[i64]()
-        self._links = vec[i64]()
+        self._size = 0
 
 
 class LMCutHeuristic:
@@ -302,6 +309,15 @@ class LMCutHeuristic:
         self._none_ops = vec[i64]([-1] * nops)
         # No h^max value exceeds the sum of all costs (costs only go down).
         self._queue = _BucketQueue(sum(rt.base_cost))
+        # Scratch stacks of one round, used up to a counter (nothing is
+        # allocated per round): an operator enters the cut or the pending
+        # candidates at most once per round, a fact the walks at most once.
+        self._cut = vec[i64]([0] * nops)
+        self._pending = vec[i64]([0] * nops)
+        self._changed = vec[i64]([0] * nops)
+        self._stack_f = vec[i64]([0] * (n + 1))
+        self._stack_i = vec[i64]([0] * (n + 1))
+        self._visited = vec[i64]([0] * (n + 1))
 
     def __call__(self, state: int) -> int | float:
         """The LM-cut value of ``state`` (an int for integer costs)."""
@@ -430,6 +446,19 @@ class LMCutHeuristic:
                 budget += 1
         budget = budget >> 1
         bz = self._before_zone
+        cut = self._cut
+        pending = self._pending
+        changed = self._changed
+        zf = self._stack_f
+        zi = self._stack_i
+        visited = self._visited
+        ncut: i64 = 0
+        npend: i64 = 0
+        nchanged: i64 = 0
+        nvis: i64 = 0
+        depth: i64 = 0
+        k2: i64
+        k2b: i64
         while hm[goal]:
             stamp += 1
             # -- goal zone V*: backward over zero-cost achievers' supporters
@@ -437,13 +466,14 @@ class LMCutHeuristic:
             # order of the recursion).  In backward mode the walk also
             # collects the cut candidates: the positive-cost achievers of V*.
             hg = hm[goal]
-            cut: list[int] = []
-            pending: list[int] = []
+            ncut = 0
+            npend = 0
             gz[goal] = stamp
-            zf = [goal]
-            zi = [ach_start[goal]]
-            while zf:
-                top = len(zf) - 1
+            zf[0] = goal
+            zi[0] = ach_start[goal]
+            depth = 1
+            while depth:
+                top = depth - 1
                 k = zi[top]
                 end = ach_start[zf[top] + 1]
                 pushed = False
@@ -454,9 +484,11 @@ class LMCutHeuristic:
                         if backward and omark[a] != stamp:
                             omark[a] = stamp
                             if supc[a] < hg:
-                                cut.append(a)
+                                cut[ncut] = a
+                                ncut += 1
                             elif sup[a] >= 0:
-                                pending.append(a)
+                                pending[npend] = a
+                                npend += 1
                         continue
                     s = sup[a]
                     if s < 0:
@@ -474,13 +506,13 @@ class LMCutHeuristic:
                     if gz[s] != stamp:
                         gz[s] = stamp
                         zi[top] = k
-                        zf.append(s)
-                        zi.append(ach_start[s])
+                        zf[depth] = s
+                        zi[depth] = ach_start[s]
+                        depth += 1
                         pushed = True
                         break
                 if not pushed:
-                    zf.pop()
-                    zi.pop()
+                    depth -= 1
             # -- the cut: positive-cost achievers of V* whose supporter lies in
             # V0, the facts reachable from the state along supporter edges of
             # operators without effects in V*.  Every reached fact ``y`` with
@@ -492,24 +524,29 @@ class LMCutHeuristic:
             # round ("yes" for the found path, "no" for all a failed search saw).
             if backward:
                 work = 0
-                for o in pending:
+                for k2 in range(npend):
+                    o = pending[k2]
                     x = sup[o]
                     if no[x] == stamp or gz[x] == stamp:
                         continue
                     # State facts (h^max 0) need no "yes" mark: hm < hg covers them.
                     if yes[x] == stamp or hm[x] < hg:
-                        cut.append(o)
+                        cut[ncut] = o
+                        ncut += 1
                         continue
                     query += 1
                     seen[x] = query
-                    visited = [x]
-                    path = [x]
-                    pos = [ach_start[x]]
+                    visited[0] = x
+                    nvis = 1
+                    # the path and each step's next achiever (zf/zi are free now)
+                    zf[0] = x
+                    zi[0] = ach_start[x]
+                    depth = 1
                     found = False
-                    while pos:
-                        top = len(pos) - 1
-                        k = pos[top]
-                        end = ach_start[path[top] + 1]
+                    while depth:
+                        top = depth - 1
+                        k = zi[top]
+                        end = ach_start[zf[top] + 1]
                         descended = False
                         while k < end:
                             a = ach_ids[k]
@@ -528,36 +565,42 @@ class LMCutHeuristic:
                                 found = True
                                 break
                             seen[y] = query
-                            visited.append(y)
-                            path.append(y)
-                            pos[top] = k
-                            pos.append(ach_start[y])
+                            visited[nvis] = y
+                            nvis += 1
+                            zi[top] = k
+                            zf[depth] = y
+                            zi[depth] = ach_start[y]
+                            depth += 1
                             descended = True
                             break
                         if found:
                             break
                         if not descended:
-                            pos.pop()
-                            path.pop()
+                            depth -= 1
                     if found:
-                        for y in path:
-                            yes[y] = stamp
-                        cut.append(o)
+                        for k2b in range(depth):
+                            yes[zf[k2b]] = stamp
+                        cut[ncut] = o
+                        ncut += 1
                     else:
-                        for y in visited:
-                            no[y] = stamp
-                    work += len(visited)
+                        for k2b in range(nvis):
+                            no[visited[k2b]] = stamp
+                    work += nvis
                 if work > budget:
                     # Searches see more than half the reached facts: from
                     # now on the plain forward walk over V0 is cheaper.
                     backward = False
             else:
-                cut = []
-                todo = start[:]
-                for f in todo:
+                ncut = 0
+                # the walk's stack (each fact enters it once: bz marks)
+                depth = 0
+                for f in start:
                     bz[f] = stamp
-                while todo:
-                    o = head[todo.pop()]
+                    zf[depth] = f
+                    depth += 1
+                while depth:
+                    depth -= 1
+                    o = head[zf[depth]]
                     while o >= 0:
                         hits = False
                         for j in range(eff_start[o], eff_start[o + 1]):
@@ -565,44 +608,52 @@ class LMCutHeuristic:
                                 hits = True
                                 break
                         if hits:
-                            cut.append(o)
+                            cut[ncut] = o
+                            ncut += 1
                         else:
                             for j in range(eff_start[o], eff_start[o + 1]):
                                 e = eff_ids[j]
                                 if bz[e] != stamp:
                                     bz[e] = stamp
-                                    todo.append(e)
+                                    zf[depth] = e
+                                    depth += 1
                         o = nxt[o]
             if self._verify:
-                self._check(start, cost, hm, sup, head, nxt, stamp, cut)
-            if not cut:  # cannot happen (the goal is reachable); never loop forever
+                self._check(start, cost, hm, sup, head, nxt, stamp, [cut[i] for i in range(ncut)])
+            if not ncut:  # cannot happen (the goal is reachable); never loop forever
                 break
             # -- cost reduction.
             if unit:
                 m = 1
             else:
                 m = cost[cut[0]]
-                for o in cut:
+                for k2 in range(ncut):
+                    o = cut[k2]
                     if cost[o] < m:
                         m = cost[o]
             total += m
             if has_groups:
-                changed: list[int] = []
-                for o in cut:
+                nchanged = 0
+                for k2 in range(ncut):
+                    o = cut[k2]
                     for j in range(grp_start[o], grp_start[o + 1]):
                         c = grp_ids[j]
                         if gmark[c] != stamp:
                             gmark[c] = stamp
                             cost[c] -= m
-                            changed.append(c)
+                            changed[nchanged] = c
+                            nchanged += 1
             else:
-                changed = cut
-                for o in cut:
+                for k2 in range(ncut):
+                    o = cut[k2]
                     cost[o] -= m
+                    changed[k2] = o
+                nchanged = ncut
             # -- incremental h^max: costs only went down.  Facts above the
             # goal's value are updated but not queued (see the module docstring).
             queue.clear()
-            for o in changed:
+            for k2 in range(nchanged):
+                o = changed[k2]
                 k = cost[o]
                 if not k:
                     for j in range(eff_start[o], eff_start[o + 1]):
