@@ -80,6 +80,7 @@ from __future__ import annotations
 
 import math
 from heapq import heappop, heappush
+from typing import final
 
 from librt.vecs import append, vec
 from mypy_extensions import i64
@@ -174,6 +175,7 @@ def _relink(
     tail[new] = o
 
 
+@final
 class _BucketQueue:
     """h^max's priority queue: LIFO buckets of facts, taken in increasing key order.
 
