@@ -355,10 +355,12 @@ class LMCutHeuristic:
         budget: i64
         top: i64
         rt = self._rt
-        init = rt.facts(state)
-        # Facts are queued in decreasing id order, so the LIFO bucket pops
-        # the artificial precondition first and then increasing ids.
-        init.reverse()
+        # The state's relaxed facts and the artificial precondition.  They
+        # are queued in decreasing id order, so the LIFO bucket pops the
+        # artificial precondition first and then increasing ids.
+        start = rt.facts(state)
+        start.reverse()
+        start.append(rt.artificial_pre)
         cost = rt.cost_vec[:]
         pre_start = rt.pre_start
         pre_ids = rt.pre_ids
@@ -382,8 +384,6 @@ class LMCutHeuristic:
         tail = self._none_facts[:]
         nxt = self._none_ops[:]
         prv = self._none_ops[:]
-        start = init[:]
-        start.append(rt.artificial_pre)
         for f in start:
             hm[f] = 0
         queue = self._queue
@@ -647,15 +647,14 @@ class LMCutHeuristic:
                             nchanged += 1
             else:
                 for k2 in range(ncut):
-                    o = cut[k2]
-                    cost[o] -= m
-                    changed[k2] = o
+                    cost[cut[k2]] -= m
                 nchanged = ncut
             # -- incremental h^max: costs only went down.  Facts above the
             # goal's value are updated but not queued (see the module docstring).
             queue.clear()
+            lowered = changed if has_groups else cut
             for k2 in range(nchanged):
-                o = changed[k2]
+                o = lowered[k2]
                 k = cost[o]
                 if not k:
                     for j in range(eff_start[o], eff_start[o + 1]):
