@@ -55,6 +55,8 @@ class Run:
     total_s: float | None = None
     expanded: int | None = None
     eulj: int | None = None
+    precise: bool = True
+    """False when ``search_s`` comes from millisecond log stamps."""
 
 
 @dataclass
@@ -119,7 +121,12 @@ def run_fd(binary: Path, domain: Path, problem: Path, timeout: float) -> Run:
 
 # pyperplan builds its heuristic between "Grounding end" and "Search start";
 # ours counts building LM-cut as search time, so the pyperplan figure runs
-# from "Grounding end" to "Search end" (heuristic set-up + search) as well.
+# from the end of grounding to the end of search (heuristic set-up + search)
+# as well.  ``_pyperplan_timed.py`` reads that span from ``perf_counter``
+# inside pyperplan's process; the log lines (millisecond stamps) are the
+# fallback when the peers' interpreter is not beside the ``pyperplan`` script.
+_PP_TIMED = Path(__file__).with_name("_pyperplan_timed.py")
+_PP_MARKER = re.compile(r"^delta-bench-timing: (\{.*\})$", re.MULTILINE)
 _PP_TIME = re.compile(
     r"^(\d+-\d+-\d+ \d+:\d+:\d+,\d+) INFO\s+(Grounding end|Search end)", re.MULTILINE
 )
@@ -132,8 +139,26 @@ def _stamp(s: str) -> float:
     return datetime.strptime(s, "%Y-%m-%d %H:%M:%S,%f").timestamp()
 
 
+def _pp_search_time(log: str) -> tuple[float | None, bool]:
+    """pyperplan's heuristic set-up + search time, and whether it is precise."""
+    m = _PP_MARKER.search(log)
+    if m:
+        value = json.loads(m.group(1)).get("search_s")
+        if isinstance(value, float):
+            return value, True
+    stamps = {kind: _stamp(ts) for ts, kind in _PP_TIME.findall(log)}
+    if len(stamps) == 2:
+        return stamps["Search end"] - stamps["Grounding end"], False
+    return None, False
+
+
 def run_pyperplan(binary: Path, domain: Path, problem: Path, timeout: float) -> Run:
     """``pyperplan -H lmcut -s astar`` on copies of the files (it writes ``.soln`` beside them)."""
+    python = binary.parent / "python"
+    if python.is_file() and _PP_TIMED.is_file():
+        command = [str(python), str(_PP_TIMED)]
+    else:
+        command = [str(binary)]
     with tempfile.TemporaryDirectory(prefix="delta-pp-") as tmp:
         d = Path(tmp) / "domain.pddl"
         p = Path(tmp) / "problem.pddl"
@@ -142,7 +167,7 @@ def run_pyperplan(binary: Path, domain: Path, problem: Path, timeout: float) -> 
         t0 = time.perf_counter()
         try:
             proc = subprocess.run(
-                [str(binary), "-H", "lmcut", "-s", "astar", str(d), str(p)],
+                [*command, "-H", "lmcut", "-s", "astar", str(d), str(p)],
                 capture_output=True,
                 text=True,
                 timeout=timeout,
@@ -154,15 +179,14 @@ def run_pyperplan(binary: Path, domain: Path, problem: Path, timeout: float) -> 
         total = time.perf_counter() - t0
         log = proc.stdout + proc.stderr
         soln = Path(str(p) + ".soln")
-        stamps = {kind: _stamp(ts) for ts, kind in _PP_TIME.findall(log)}
-        search = stamps["Search end"] - stamps["Grounding end"] if len(stamps) == 2 else None
+        search, precise = _pp_search_time(log)
         m = _PP_EXPANDED.search(log)
         expanded = int(m.group(1)) if m else None
         if not soln.is_file():
             status = "unsolvable" if "No solution" in log else f"failed (exit {proc.returncode})"
-            return Run(status, None, search, total, expanded)
+            return Run(status, None, search, total, expanded, precise=precise)
         steps = [ln for ln in soln.read_text().splitlines() if ln.strip().startswith("(")]
-        return Run("solved", len(steps), search, total, expanded)
+        return Run("solved", len(steps), search, total, expanded, precise=precise)
 
 
 # ---------------------------------------------------------------------------
@@ -290,14 +314,21 @@ def report(rows: list[Row]) -> dict[str, object]:
         for r in srows:
             o, f, p = r.runs.get("ours"), r.runs.get("fd"), r.runs.get("pp")
             cost = o.cost if o and o.cost is not None else (f.cost if f else None)
-            rp = _ratio(p.search_s, o.search_s) if _solved(o) and _solved(p) and p else None
+            # Both clocks are perf_counter unless pyperplan's figure comes from
+            # its millisecond log stamps (then both sides are floored at 1 ms).
+            pp_floor = 1e-5 if p is not None and p.precise else 1e-3
+            rp = (
+                _ratio(p.search_s, o.search_s, pp_floor)
+                if _solved(o) and _solved(p) and p
+                else None
+            )
             rf = _ratio(o.search_s, f.search_s) if _solved(o) and _solved(f) and f else None
             ef = _ratio(f.total_s, o.total_s) if _solved(o) and _solved(f) and f else None
             ep = _ratio(p.total_s, o.total_s) if _solved(o) and _solved(p) and p else None
             if rp is not None and p is not None:
                 pp_ratios.append(rp)
-                # pyperplan logs its search times to the millisecond: ratios
-                # mean something only where it searches for a while.
+                # Reported apart: where pyperplan searches for a while, fixed
+                # set-up costs matter little on either side.
                 if (p.search_s or 0) >= 0.1:
                     pp_ratios_big.append(rp)
             if rf is not None and f is not None and o is not None:
@@ -344,6 +375,12 @@ def report(rows: list[Row]) -> dict[str, object]:
             ),
             "search_speedup_vs_pyperplan_gmean_pp_over_0.1s": gmean(pp_ratios_big),
             "tasks_pp_over_0.1s": len(pp_ratios_big),
+            "tasks_under_30x_pyperplan": sum(x < 30 for x in pp_ratios),
+            "pyperplan_timer": (
+                "perf_counter"
+                if all(r.runs["pp"].precise for r in srows if "pp" in r.runs)
+                else "log stamps (ms)"
+            ),
             "search_ratio_vs_fd_gmean": gmean(fd_ratios),
             "search_ratio_vs_fd_max_fd_over_0.1s": max(fd_ratios_big) if fd_ratios_big else None,
             "search_ratio_vs_fd_gmean_fd_over_0.1s": gmean(fd_ratios_big),

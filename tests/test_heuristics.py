@@ -681,3 +681,178 @@ def test_lmcut_scales_with_huge_costs(t: GroundTask) -> None:
         if not app:
             break
         s = t.successor(s, app[0])
+
+
+def _reference_relaxation(t: GroundTask) -> dict[str, object]:
+    """The delete relaxation built the plain way (sets and lists), for comparison.
+
+    Follows the definition in ``delta.planning.heuristics._relaxed``: complements
+    ``n + f`` for facts occurring negatively, one relaxed copy per conditional
+    effect, operators visited in ``(action, args)`` order, axioms as zero-cost
+    operators, the goal operator last, irrelevant operators dropped.
+    """
+    n = t.num_facts
+    negated = set(t.goal_neg)
+    for o in t.operators:
+        negated.update(o.pre_neg)
+        for c in o.cond_effects:
+            negated.update(c.cond_neg)
+    for ax in t.axioms:
+        negated.update(ax.body_neg)
+    negated -= set(t.derived)
+    top = 2 * n if negated else n
+
+    def comp(fs: object) -> list[int]:
+        return [n + f for f in fs if f in negated]  # type: ignore[attr-defined]
+
+    def unique(xs: list[int]) -> list[int]:
+        return list(dict.fromkeys(xs))
+
+    rows: list[tuple[list[int], list[int], int, int, int]] = []  # pre, eff, cost, owner, group id
+
+    def add(pre: list[int], eff: list[int], cost: int, own: int, group: int) -> bool:
+        eff_u = [e for e in unique(eff) if e not in set(pre)]
+        if eff_u:
+            rows.append((sorted(pre, reverse=True) or [top], eff_u, cost, own, group))
+        return bool(eff_u)
+
+    order = sorted(
+        range(len(t.operators)), key=lambda i: (t.operators[i].action, t.operators[i].args)
+    )
+    for index in order:
+        o = t.operators[index]
+        pre = unique([*o.pre, *comp(o.pre_neg)])
+        uncond = [*o.add, *comp(set(o.delete).difference(o.add))]
+        conditional = []
+        for c in o.cond_effects:
+            c_adds = [*c.add, *comp(set(c.delete).difference(c.add))]
+            if not c_adds:
+                continue
+            cond = [x for x in unique([*c.cond, *comp(c.cond_neg)]) if x not in pre]
+            if cond:
+                conditional.append((pre + cond, c_adds))
+            else:
+                uncond += c_adds
+        add(pre, uncond, o.cost, index, index)
+        for cpre, cadd in conditional:
+            add(cpre, cadd, o.cost, index, index)
+    for ax in t.axioms:
+        add(unique([*ax.body, *comp(ax.body_neg)]), [ax.head], 0, -1, -1 - len(rows))
+    rows.append(
+        (
+            sorted(unique([*t.goal, *comp(t.goal_neg)]), reverse=True) or [top],
+            [top + 1],
+            0,
+            -1,
+            -2 - len(rows),
+        )
+    )
+    relevant_facts = {top + 1}
+    relevant: set[int] = set()
+    changed = True
+    while changed:
+        changed = False
+        for r, (pre, eff, *_rest) in enumerate(rows):
+            if r not in relevant and relevant_facts.intersection(eff):
+                relevant.add(r)
+                relevant_facts.update(pre)
+                changed = True
+    kept = [rows[r] for r in sorted(relevant)]
+    members: dict[int, list[int]] = {}
+    for i, row in enumerate(kept):
+        members.setdefault(row[4], []).append(i)
+    nf = top + 2
+    return {
+        "preconditions": [tuple(r[0]) for r in kept],
+        "effects": [tuple(r[1]) for r in kept],
+        "base_cost": [r[2] for r in kept],
+        "owner": [r[3] for r in kept],
+        "group": [tuple(members[r[4]]) for r in kept],
+        "pre_of": [tuple(i for i, r in enumerate(kept) if f in r[0]) for f in range(nf)],
+        "achievers": [tuple(i for i, r in enumerate(kept) if f in r[1]) for f in range(nf)],
+        "zero_achieved": [any(r[2] == 0 and f in r[1] for r in kept) for f in range(nf)],
+        "complement_mask": mask_of(negated),
+    }
+
+
+def _check_against_reference(t: GroundTask) -> None:
+    from delta.planning.heuristics._relaxed import RelaxedTask
+
+    rt = RelaxedTask(t)
+    ref = _reference_relaxation(t)
+    for name, expected in ref.items():
+        assert getattr(rt, name) == expected, name
+    assert rt.has_groups == any(len(g) > 1 for g in rt.group)
+    assert rt.num_ops == len(rt.preconditions) and rt.goal_op == rt.num_ops - 1
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tasks(), st.randoms(use_true_random=False))
+def test_relaxed_task_matches_the_plain_construction(t: GroundTask, rnd: object) -> None:
+    """The fast construction (stamps, CSR transposes) gives the rows of the plain one,
+    also when the operators are not in name order (shuffled and renamed)."""
+    from dataclasses import replace
+
+    _check_against_reference(t)
+    ops = list(t.operators)
+    rnd.shuffle(ops)  # type: ignore[attr-defined]
+    shuffled = replace(
+        t, operators=tuple(replace(o, action=f"a{len(ops) - i}") for i, o in enumerate(ops))
+    )
+    _check_against_reference(shuffled)
+
+
+def test_relaxed_task_matches_the_plain_construction_on_ipc(ipc_dir: Path) -> None:
+    """The same on one task of every IPC domain (negative preconditions, ADL, axioms)."""
+    from delta.pddl.parser import parse_domain, parse_problem
+    from delta.planning.grounding import ground
+
+    manifest = json.loads((ipc_dir / "manifest.fd.json").read_text())
+    seen: set[str] = set()
+    for entry in manifest:
+        dom = entry["domain"].split("/")[0]
+        if dom in seen:
+            continue
+        seen.add(dom)
+        d = parse_domain(ipc_dir / entry["domain"])
+        t = ground(d, parse_problem(ipc_dir / entry["problem"], d))
+        if len(t.operators) <= 3000:
+            _check_against_reference(t)
+    assert len(seen) >= 20
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tasks(), st.lists(st.integers(0, 2**8 - 1), min_size=1, max_size=6))
+def test_necessary_facts_and_filed_operators(t: GroundTask, states: list[int]) -> None:
+    """The search's backward relevance equals the plain fixpoint, and a successor
+    generator restricted to those operators finds exactly the applicable ones among them."""
+    from delta.planning.search import SuccessorGenerator, _mask_of_flags, _necessary
+
+    ops = t.operators
+    needed: set[int] = set(t.goal) | set(t.goal_neg)
+    chosen: set[int] = set()
+    changed = True
+    while changed:
+        changed = False
+        for ax in t.axioms:
+            if ax.head in needed and not needed.issuperset((*ax.body, *ax.body_neg)):
+                needed.update((*ax.body, *ax.body_neg))
+                changed = True
+        for i, o in enumerate(ops):
+            touched = {*o.add, *o.delete}
+            for c in o.cond_effects:
+                touched.update((*c.add, *c.delete))
+            if i not in chosen and needed & touched:
+                chosen.add(i)
+                needed.update((*o.pre, *o.pre_neg))
+                for c in o.cond_effects:
+                    needed.update((*c.cond, *c.cond_neg))
+                changed = True
+    mask, useful = _necessary(t)
+    assert mask == mask_of(needed)
+    assert useful == sorted(chosen)
+    gen = SuccessorGenerator(ops, useful)
+    for s in states:
+        assert sorted(gen.applicable(s)) == [i for i in useful if ops[i].applicable(s)]
+    flags = [int(f in needed) for f in range(t.num_facts + 70)]
+    assert _mask_of_flags(flags) == mask_of(needed)

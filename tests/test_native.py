@@ -141,7 +141,7 @@ _VECS_PROBE = textwrap.dedent(
     import librt.vecs as real
     print(json.dumps({
         "lmcut_uses_shim": lmcut.vec is shim.vec,
-        "relaxed_uses_shim": _relaxed.append is shim.append,
+        "relaxed_uses_shim": _relaxed.vec is shim.vec,
         "left_in_sys_modules": before is not None and before is shim,
         "real_is_librt": real is not shim,
     }))

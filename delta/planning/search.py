@@ -32,6 +32,9 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from librt.vecs import vec
+from mypy_extensions import i64
+
 from delta._native import checkpoint
 from delta.planning.plan import Plan, PlanStep
 from delta.planning.task import GroundAxiom, GroundOperator, GroundTask
@@ -131,38 +134,46 @@ class SuccessorGenerator:
         self, operators: Sequence[GroundOperator], only: Sequence[int] | None = None
     ) -> None:
         self.operators: tuple[GroundOperator, ...] = tuple(operators)
+        ops = self.operators
         # ``only``: the indices of the operators to file (default: all of them).
-        chosen = range(len(self.operators)) if only is None else sorted(set(only))
-        count: dict[int, int] = {}
+        chosen: Sequence[int] = range(len(ops)) if only is None else sorted(set(only))
+        f: i64
+        width: i64 = 0
         for i in chosen:
-            for f in self.operators[i].pre:
-                count[f] = count.get(f, 0) + 1
-        buckets: dict[int, list[tuple[int, int, int]]] = {}
+            for f in ops[i].pre:
+                if f >= width:
+                    width = f + 1
+        count = vec[i64]([0] * width)
+        for i in chosen:
+            for f in ops[i].pre:
+                count[f] += 1
+        buckets: list[list[tuple[int, int, int]] | None] = [None] * width
         always: list[tuple[int, int, int]] = []
         for i in chosen:
-            op = self.operators[i]
+            op = ops[i]
             entry = (op.pre_mask, op.pre_neg_mask, i)
             pre: tuple[int, ...] = op.pre
             if pre:
                 # the rarest precondition fact, the smallest id among equals
-                key = pre[0]
+                key: i64 = pre[0]
                 best = count[key]
                 for f in pre:
                     c = count[f]
                     if c < best or (c == best and f < key):
                         key = f
                         best = c
-                buckets.setdefault(key, []).append(entry)
+                bucket = buckets[key]
+                if bucket is None:
+                    buckets[key] = [entry]
+                else:
+                    bucket.append(entry)
             else:
                 always.append(entry)
-        self._buckets: dict[int, tuple[tuple[int, int, int], ...]] = {
-            k: tuple(v) for k, v in buckets.items()
-        }
+        self._buckets: list[tuple[tuple[int, int, int], ...]] = [
+            () if x is None else tuple(x) for x in buckets
+        ]
         self._always: tuple[tuple[int, int, int], ...] = tuple(always)
-        keymask = 0
-        for k in self._buckets:
-            keymask |= 1 << k
-        self._keymask = keymask
+        self._keymask = _mask_of_flags([0 if x is None else 1 for x in buckets])
 
     def applicable(self, state: int) -> list[int]:
         """Indices (into :attr:`operators`) of the operators applicable in ``state``."""
@@ -323,36 +334,75 @@ def _necessary(task: GroundTask) -> tuple[int, list[int]]:
     Returns (the mask of necessary facts, the necessary operator indices).
     """
     ops = task.operators
-    touching: dict[int, list[int]] = {}  # fact -> operators that add/delete it
-    for i, op in enumerate(ops):
-        for f in (*op.add, *op.delete):
-            touching.setdefault(f, []).append(i)
+    n: int = task.num_facts
+    f: i64
+    i: i64
+    # touching: fact -> the operators that add or delete it (rows of a CSR).
+    start = vec[i64]([0] * (n + 1))
+    for op in ops:
+        for f in op.add:
+            start[f + 1] += 1
+        for f in op.delete:
+            start[f + 1] += 1
         for ce in op.cond_effects:
-            for f in (*ce.add, *ce.delete):
-                touching.setdefault(f, []).append(i)
+            for f in ce.add:
+                start[f + 1] += 1
+            for f in ce.delete:
+                start[f + 1] += 1
+    for f in range(n):
+        start[f + 1] += start[f]
+    fill = start[:]
+    touching = vec[i64]([0] * start[n])
+    for i, op in enumerate(ops):
+        for f in op.add:
+            touching[fill[f]] = i
+            fill[f] += 1
+        for f in op.delete:
+            touching[fill[f]] = i
+            fill[f] += 1
+        for ce in op.cond_effects:
+            for f in ce.add:
+                touching[fill[f]] = i
+                fill[f] += 1
+            for f in ce.delete:
+                touching[fill[f]] = i
+                fill[f] += 1
     bodies: dict[int, list[tuple[int, ...]]] = {}  # derived fact -> axiom bodies
     for ax in task.axioms:
         bodies.setdefault(ax.head, []).append((*ax.body, *ax.body_neg))
-    needed = 0
-    chosen = [False] * len(ops)
-    todo = [*task.goal, *task.goal_neg]
+    needed = vec[i64]([0] * n)
+    chosen = vec[i64]([0] * len(ops))
+    todo: list[int] = [*task.goal, *task.goal_neg]
     while todo:
         f = todo.pop()
-        if needed >> f & 1:
+        if needed[f]:
             continue
-        needed |= 1 << f
-        for body in bodies.get(f, ()):
-            todo.extend(body)
-        for i in touching.get(f, ()):
+        needed[f] = 1
+        if bodies:
+            for body in bodies.get(f, ()):
+                todo.extend(body)
+        for k in range(start[f], start[f + 1]):
+            i = touching[k]
             if not chosen[i]:
-                chosen[i] = True
+                chosen[i] = 1
                 op = ops[i]
                 todo.extend(op.pre)
                 todo.extend(op.pre_neg)
                 for ce in op.cond_effects:
                     todo.extend(ce.cond)
                     todo.extend(ce.cond_neg)
-    return needed, [i for i, c in enumerate(chosen) if c]
+    return _mask_of_flags(needed), [i for i in range(len(ops)) if chosen[i]]
+
+
+def _mask_of_flags(flags: vec[i64] | list[int]) -> int:
+    """The bitset of the positions whose flag is non-zero (linear time, unlike ``|=`` per bit)."""
+    n: i64 = len(flags)
+    raw = bytearray((n + 7) >> 3)
+    i: i64
+    for i in range(n):
+        if flags[i]:
+            raw[i >> 3] |= 1 << (i & 7)
+    return int.from_bytes(raw, "little")
 
 
 def _flat(

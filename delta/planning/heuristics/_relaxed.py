@@ -44,11 +44,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Final
 
-from librt.vecs import append, vec
+from librt.vecs import vec
 from mypy_extensions import i64
 
 from delta.errors import UnsupportedFeatureError
-from delta.planning.task import GroundTask
+from delta.planning.task import GroundOperator, GroundTask
 
 INF: Final = 1 << 60
 """The internal "unreached" cost (an int, so comparisons stay int-int)."""
@@ -56,13 +56,44 @@ INF: Final = 1 << 60
 
 def _csr(rows: Sequence[Sequence[int]]) -> tuple[vec[i64], vec[i64]]:
     """Rows of ids as one flat vector: row ``r`` is ``ids[start[r]:start[r + 1]]``."""
-    start = vec[i64]([0])
-    ids = vec[i64]()
+    total: i64 = 0
+    for row in rows:
+        total += len(row)
+    start = vec[i64]([0] * (len(rows) + 1))
+    ids = vec[i64]([0] * total)
+    k: i64 = 0
+    for r, row in enumerate(rows):
+        for x in row:
+            ids[k] = x
+            k += 1
+        start[r + 1] = k
+    return start, ids
+
+
+def _transpose(rows: Sequence[Sequence[int]], width: int) -> tuple[vec[i64], vec[i64]]:
+    """The CSR rows of the transpose: row ``f`` lists the rows containing ``f``, in order."""
+    count = vec[i64]([0] * (width + 1))
     for row in rows:
         for x in row:
-            ids = append(ids, x)
-        start = append(start, len(ids))
-    return start, ids
+            count[x + 1] += 1
+    f: i64
+    for f in range(width):
+        count[f + 1] += count[f]
+    fill = count[:]
+    ids = vec[i64]([0] * count[width])
+    for r, row in enumerate(rows):
+        for x in row:
+            ids[fill[x]] = r
+            fill[x] += 1
+    return count, ids
+
+
+def _rows(start: vec[i64], ids: vec[i64]) -> list[tuple[int, ...]]:
+    """The CSR rows as tuples."""
+    out: list[tuple[int, ...]] = []
+    for r in range(len(start) - 1):
+        out.append(tuple([ids[k] for k in range(start[r], start[r + 1])]))
+    return out
 
 
 def _unique(ids: tuple[int, ...] | list[int]) -> list[int]:
@@ -76,13 +107,25 @@ def _unique(ids: tuple[int, ...] | list[int]) -> list[int]:
     return out
 
 
+def _sorted_by_name(ops: Sequence[GroundOperator]) -> bool:
+    """True if ``ops`` are already in ``(action, args)`` order (a stable sort would keep them)."""
+    for i in range(1, len(ops)):
+        a = ops[i - 1]
+        b = ops[i]
+        x: str = a.action
+        y: str = b.action
+        if x > y or (x == y and a.args > b.args):
+            return False
+    return True
+
+
 class RelaxedTask:
     """Flat-list delete relaxation of a ground task (see the module docstring)."""
 
     __slots__ = (
+        "_pre_of",
         "ach_ids",
         "ach_start",
-        "achievers",
         "artificial_goal",
         "artificial_pre",
         "base_cost",
@@ -103,13 +146,11 @@ class RelaxedTask:
         "num_pre_vec",
         "owner",
         "pre_ids",
-        "pre_of",
         "pre_of_ids",
         "pre_of_start",
         "pre_start",
         "preconditions",
         "unit_cost",
-        "zero_achieved",
         "zero_achieved_vec",
     )
 
@@ -118,25 +159,36 @@ class RelaxedTask:
         # mypyc would otherwise treat these as arbitrary objects.
         n: int = task.num_facts
         ops = task.operators
-        derived = set(task.derived)
-        negated: set[int] = set(task.goal_neg)
+        f: i64
+        c: i64
+        o: i64
+        # isneg[f]: f occurs negatively (and is not derived), so it gets a
+        # complement, relaxed fact n + f.
+        isneg = vec[i64]([0] * n)
+        for f in task.goal_neg:
+            isneg[f] = 1
         for op in ops:
-            negated.update(op.pre_neg)
+            for f in op.pre_neg:
+                isneg[f] = 1
             for ce in op.cond_effects:
-                negated.update(ce.cond_neg)
+                for f in ce.cond_neg:
+                    isneg[f] = 1
         for ax in task.axioms:
-            negated.update(ax.body_neg)
-        negated -= derived
-        # Complement of fact f: relaxed fact n + f (only for negated facts).
+            for f in ax.body_neg:
+                isneg[f] = 1
+        for f in task.derived:
+            isneg[f] = 0
+        negated: set[int] = {g for g in range(n) if isneg[g]}
         comp_mask = 0
-        for f in negated:
-            comp_mask |= 1 << f
+        for g in negated:  # a Python int: a native shift would overflow
+            comp_mask |= 1 << g
         self.complement_mask = comp_mask
         self.complement_shift = n
-        top = 2 * n if negated else n
+        top: i64 = 2 * n if negated else n
         self.artificial_pre = top
         self.artificial_goal = top + 1
         self.num_facts = top + 2
+        nrf: i64 = top + 2
 
         def comp(fs: tuple[int, ...] | list[int] | set[int]) -> list[int]:
             return [n + f for f in fs if f in negated]
@@ -145,6 +197,7 @@ class RelaxedTask:
         effs: list[tuple[int, ...]] = []
         costs: list[int] = []
         owner: list[int] = []
+        # groups[r]: the rows of r's cost group; () for a group of r alone.
         groups: list[tuple[int, ...]] = []
         has_groups = False
 
@@ -170,139 +223,207 @@ class RelaxedTask:
                 )
         # Fast Downward's translator sorts operators by name; visiting them in
         # the same order makes tie-breaking (and so LM-cut values) agree more often.
-        order = sorted(range(len(ops)), key=lambda i: (ops[i].action, ops[i].args))
+        order: Sequence[int] = range(len(ops))
+        if not _sorted_by_name(ops):
+            order = sorted(range(len(ops)), key=lambda i: (ops[i].action, ops[i].args))
+        # Marks with a per-operator stamp: in the precondition, in the effects,
+        # among the (positive) add effects.
+        in_pre = vec[i64]([0] * nrf)
+        in_eff = vec[i64]([0] * nrf)
+        in_add = vec[i64]([0] * nrf)
+        stamp: i64 = 0
         for index in order:
             op = ops[index]
-            opre: tuple[int, ...] = op.pre
-            oneg: tuple[int, ...] = op.pre_neg
-            oadd: tuple[int, ...] = op.add
-            odel: tuple[int, ...] = op.delete
-            pre = list(opre)
-            for f in oneg:
-                if f in negated:
-                    pre.append(n + f)
-            if len(pre) > 1 and len(set(pre)) < len(pre):
-                pre = _unique(pre)
-            adds = list(oadd)
-            if negated:
-                for f in set(odel).difference(oadd):
-                    if f in negated:
-                        adds.append(n + f)
-            if not op.cond_effects:
-                # The common case, inlined (same result as ``add`` below).
-                pre_set = set(pre)
-                eff_u: list[int] = []
-                for e in adds:
-                    if e not in pre_set and e not in eff_u:
-                        eff_u.append(e)
-                if not eff_u:
-                    continue
-                r = len(pres)
-                pres.append(tuple(sorted(pre, reverse=True)) if pre else (top,))
-                effs.append(tuple(eff_u))
-                costs.append(op.cost)
-                owner.append(index)
-                groups.append((r,))
-                continue
-            unconditional = adds
-            conditional: list[tuple[list[int], list[int]]] = []
-            for ce in op.cond_effects:
-                ce_adds = [*ce.add, *comp(set(ce.delete).difference(ce.add))]
-                if not ce_adds:
-                    continue
-                cond = [c for c in _unique([*ce.cond, *comp(ce.cond_neg)]) if c not in pre]
-                if not cond:
-                    unconditional.extend(ce_adds)
-                else:
-                    conditional.append((pre + cond, ce_adds))
-            members: list[int] = []
-            r = add(pre, unconditional, op.cost, index)
-            if r >= 0:
-                members.append(r)
-            for cpre, cadd in conditional:
-                r = add(cpre, cadd, op.cost, index)
+            stamp += 1
+            pre: list[int] = []
+            for f in op.pre:
+                if in_pre[f] != stamp:
+                    in_pre[f] = stamp
+                    pre.append(f)
+            for f in op.pre_neg:
+                if isneg[f]:
+                    c = n + f
+                    if in_pre[c] != stamp:
+                        in_pre[c] = stamp
+                        pre.append(c)
+            if op.cond_effects:
+                members: list[int] = []
+                unconditional = list(op.add)
+                if negated:
+                    unconditional += comp(set(op.delete).difference(op.add))
+                conditional: list[tuple[list[int], list[int]]] = []
+                for ce in op.cond_effects:
+                    ce_adds = [*ce.add, *comp(set(ce.delete).difference(ce.add))]
+                    if not ce_adds:
+                        continue
+                    cond = [
+                        x for x in _unique([*ce.cond, *comp(ce.cond_neg)]) if in_pre[x] != stamp
+                    ]
+                    if not cond:
+                        unconditional.extend(ce_adds)
+                    else:
+                        conditional.append((pre + cond, ce_adds))
+                r = add(pre, unconditional, op.cost, index)
                 if r >= 0:
                     members.append(r)
-            if len(members) > 1:
-                has_groups = True
-            for r in members:
-                groups[r] = tuple(members)
+                for cpre, cadd in conditional:
+                    r = add(cpre, cadd, op.cost, index)
+                    if r >= 0:
+                        members.append(r)
+                if len(members) > 1:
+                    has_groups = True
+                    group = tuple(members)
+                    for r in members:
+                        groups[r] = group
+                continue
+            # The common case: add effects not in the precondition, first
+            # occurrence kept, then the complements of the deleted facts.
+            eff: list[int] = []
+            for f in op.add:
+                in_add[f] = stamp
+                if in_pre[f] != stamp and in_eff[f] != stamp:
+                    in_eff[f] = stamp
+                    eff.append(f)
+            if negated:
+                # Complements of deleted (and not added) negated facts, in the
+                # iteration order of the set of deleted facts.
+                k: i64 = 0
+                last: i64 = -1
+                for f in op.delete:
+                    if isneg[f] and in_add[f] != stamp:
+                        k += 1
+                        last = f
+                if k == 1:
+                    c = n + last
+                    if in_pre[c] != stamp and in_eff[c] != stamp:
+                        in_eff[c] = stamp
+                        eff.append(c)
+                elif k > 1:
+                    for f in set(op.delete).difference(op.add):
+                        if isneg[f]:
+                            c = n + f
+                            if in_pre[c] != stamp and in_eff[c] != stamp:
+                                in_eff[c] = stamp
+                                eff.append(c)
+            if not eff:
+                continue
+            if pre:
+                pre.sort(reverse=True)
+                pres.append(tuple(pre))
+            else:
+                pres.append((top,))
+            effs.append(tuple(eff))
+            costs.append(op.cost)
+            owner.append(index)
+            groups.append(())
 
         for ax in task.axioms:
-            r = add(_unique([*ax.body, *comp(ax.body_neg)]), [ax.head], 0, -1)
-            if r >= 0:
-                groups[r] = (r,)
+            add(_unique([*ax.body, *comp(ax.body_neg)]), [ax.head], 0, -1)
 
         goal_pre = _unique([*task.goal, *comp(task.goal_neg)])
         pres.append(tuple(sorted(goal_pre, reverse=True)) if goal_pre else (top,))
         effs.append((top + 1,))
         costs.append(0)
         owner.append(-1)
-        groups.append((len(pres) - 1,))
+        groups.append(())
 
         # Relevance: only operators that add a fact from which the goal can be
         # reached backwards (through preconditions) can matter; the others are
         # in no relaxed plan, so dropping them changes no estimate.
-        nrf = top + 2
-        adders: list[list[int]] = [[] for _ in range(nrf)]
-        for o, es in enumerate(effs):
-            for e in es:
-                adders[e].append(o)
-        relevant = [False] * len(pres)
-        seen_fact = [False] * nrf
-        seen_fact[top + 1] = True
-        todo = [top + 1]
+        ach_start, ach_ids = _transpose(effs, nrf)
+        nall: i64 = len(pres)
+        relevant = vec[i64]([0] * nall)
+        seen_fact = vec[i64]([0] * nrf)
+        seen_fact[top + 1] = 1
+        todo: list[int] = [top + 1]
+        nkeep: i64 = 0
         while todo:
-            for o in adders[todo.pop()]:
+            f = todo.pop()
+            for k2 in range(ach_start[f], ach_start[f + 1]):
+                o = ach_ids[k2]
                 if not relevant[o]:
-                    relevant[o] = True
+                    relevant[o] = 1
+                    nkeep += 1
                     for q in pres[o]:
                         if not seen_fact[q]:
-                            seen_fact[q] = True
+                            seen_fact[q] = 1
                             todo.append(q)
-        keep = [o for o in range(len(pres)) if relevant[o]]
-        new_id = {o: i for i, o in enumerate(keep)}
-        pres = [pres[o] for o in keep]
-        effs = [effs[o] for o in keep]
-        costs = [costs[o] for o in keep]
-        owner = [owner[o] for o in keep]
+        if nkeep < nall:
+            keep = [o for o in range(nall) if relevant[o]]
+            new_id = vec[i64]([-1] * nall)
+            for i, o in enumerate(keep):
+                new_id[o] = i
+            pres = [pres[o] for o in keep]
+            effs = [effs[o] for o in keep]
+            costs = [costs[o] for o in keep]
+            owner = [owner[o] for o in keep]
+            if has_groups:
+                groups = [tuple([new_id[m] for m in groups[o] if new_id[m] >= 0]) for o in keep]
+            ach_start, ach_ids = _transpose(effs, nrf)
         if has_groups:
-            groups = [tuple([new_id[m] for m in groups[o] if m in new_id]) for o in keep]
+            groups = [g if len(g) > 1 else (r,) for r, g in enumerate(groups)]
             has_groups = any(len(g) > 1 for g in groups)
-        else:
-            groups = [(i,) for i in range(len(keep))]
         self.goal_op = len(pres) - 1
 
-        nops = len(pres)
+        nops: i64 = len(pres)
         self.num_ops = nops
         self.preconditions = pres
         self.effects = effs
         self.base_cost = costs
         self.owner = owner
-        self.group = groups
         self.has_groups = has_groups
         self.num_pre = [len(p) for p in pres]
-        self.unit_cost = all(c == 0 or c == 1 for c in costs)
-        pre_of: list[list[int]] = [[] for _ in range(nrf)]
-        achievers: list[list[int]] = [[] for _ in range(nrf)]
-        for o in range(nops):
-            for p in pres[o]:
-                pre_of[p].append(o)
-            for e in effs[o]:
-                achievers[e].append(o)
-        self.pre_of = [tuple(x) for x in pre_of]
-        self.achievers = [tuple(x) for x in achievers]
-        self.zero_achieved = [any(costs[o] == 0 for o in achievers[f]) for f in range(nrf)]
-        # The same lists as flat native-int vectors (the compiled LM-cut
-        # indexes these; row r of X is X_ids[X_start[r]:X_start[r + 1]]).
+        self.unit_cost = all(x == 0 or x == 1 for x in costs)
+        # The rows as flat native-int vectors (the compiled LM-cut indexes
+        # these; row r of X is X_ids[X_start[r]:X_start[r + 1]]).
         self.pre_start, self.pre_ids = _csr(pres)
         self.eff_start, self.eff_ids = _csr(effs)
-        self.pre_of_start, self.pre_of_ids = _csr(self.pre_of)
-        self.ach_start, self.ach_ids = _csr(self.achievers)
-        self.grp_start, self.grp_ids = _csr(groups)
-        self.num_pre_vec = vec[i64](self.num_pre)
-        self.cost_vec = vec[i64](costs)
-        self.zero_achieved_vec = vec[i64]([1 if z else 0 for z in self.zero_achieved])
+        self.pre_of_start, self.pre_of_ids = _transpose(pres, nrf)
+        self._pre_of: list[tuple[int, ...]] | None = None
+        self.ach_start = ach_start
+        self.ach_ids = ach_ids
+        if has_groups:
+            self.group = groups
+            self.grp_start, self.grp_ids = _csr(groups)
+        else:
+            self.group = [(r,) for r in range(nops)]
+            self.grp_start = vec[i64]([0] * (nops + 1))
+            self.grp_ids = vec[i64]([0] * nops)
+            for o in range(nops):
+                self.grp_start[o + 1] = o + 1
+                self.grp_ids[o] = o
+        num_pre = vec[i64]([0] * nops)
+        cost = vec[i64]([0] * nops)
+        zero = vec[i64]([0] * nrf)
+        for o in range(nops):
+            num_pre[o] = len(pres[o])
+            c = costs[o]
+            cost[o] = c
+            if c == 0:
+                for e in effs[o]:
+                    zero[e] = 1
+        self.num_pre_vec = num_pre
+        self.cost_vec = cost
+        self.zero_achieved_vec = zero
+
+    @property
+    def pre_of(self) -> list[tuple[int, ...]]:
+        """Row ``f``: the operators with precondition ``f``, in increasing order."""
+        rows = self._pre_of
+        if rows is None:
+            rows = _rows(self.pre_of_start, self.pre_of_ids)
+            self._pre_of = rows
+        return rows
+
+    @property
+    def achievers(self) -> list[tuple[int, ...]]:
+        """Row ``f``: the operators that add ``f``, in increasing order."""
+        return _rows(self.ach_start, self.ach_ids)
+
+    @property
+    def zero_achieved(self) -> list[bool]:
+        """Entry ``f``: some operator of base cost 0 adds ``f``."""
+        return [bool(z) for z in self.zero_achieved_vec]
 
     def facts(self, state: int) -> list[int]:
         """The relaxed facts true in ``state``: its facts and the complements of its false ones."""
