@@ -856,3 +856,22 @@ def test_necessary_facts_and_filed_operators(t: GroundTask, states: list[int]) -
         assert sorted(gen.applicable(s)) == [i for i in useful if ops[i].applicable(s)]
     flags = [int(f in needed) for f in range(t.num_facts + 70)]
     assert _mask_of_flags(flags) == mask_of(needed)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tasks(), st.lists(st.integers(0, 2**8 - 1), min_size=1, max_size=6))
+def test_search_transition_is_the_task_successor(t: GroundTask, states: list[int]) -> None:
+    """The searches' compiled transition (conditional effects, axioms) is ``successor``."""
+    from delta.planning.search import _flat
+
+    _app, _costs, keeps, adds, init, _rel, transition = _flat(t, True)
+    assert init == t.close(t.initial)
+    for s in states:
+        s = t.close(s)
+        for i, o in enumerate(t.operators):
+            expected = t.successor(s, o)
+            if transition is None:
+                assert not t.axioms and not o.cond_effects
+                assert (s & keeps[i]) | adds[i] == expected
+            else:
+                assert transition(s, i) == expected

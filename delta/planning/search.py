@@ -434,27 +434,62 @@ def _flat(
         useful = list(range(len(ops)))
     transition: Callable[[int, int], int] | None = None
     init = task.initial
+    keeps = [~op.del_mask for op in ops]
+    adds = [op.add_mask for op in ops]
     if task.axioms:
         close = AxiomEvaluator(task)
         init = close(init)
-
-        def transition(s: int, i: int) -> int:
-            return close(ops[i].apply(s))
-
+        transition = _Transition(ops, keeps, adds, close)
     elif any(op.cond_effects for op in ops):
-
-        def transition(s: int, i: int) -> int:
-            return ops[i].apply(s)
-
+        transition = _Transition(ops, keeps, adds, None)
     return (
         SuccessorGenerator(ops, useful).applicable,
         [op.cost for op in ops],
-        [~op.del_mask for op in ops],
-        [op.add_mask for op in ops],
+        keeps,
+        adds,
         init,
         rel,
         transition,
     )
+
+
+class _Transition:
+    """``GroundTask.successor`` for tasks with conditional effects or axioms, without
+    calling the (interpreted) operator methods: each operator's conditional effects are
+    kept as ``(cond_mask, cond_neg_mask, add_mask, del_mask)`` tuples."""
+
+    __slots__ = ("_adds", "_close", "_conds", "_keeps")
+
+    def __init__(
+        self,
+        ops: Sequence[GroundOperator],
+        keeps: list[int],
+        adds: list[int],
+        close: AxiomEvaluator | None,
+    ) -> None:
+        self._keeps = keeps
+        self._adds = adds
+        self._close = close
+        self._conds: list[tuple[tuple[int, int, int, int], ...]] = [
+            tuple((c.cond_mask, c.cond_neg_mask, c.add_mask, c.del_mask) for c in op.cond_effects)
+            for op in ops
+        ]
+
+    def __call__(self, s: int, i: int) -> int:
+        """The state after operator ``i`` in ``s`` (axioms closed)."""
+        conds = self._conds[i]
+        if conds:
+            add = self._adds[i]
+            dele = ~self._keeps[i]
+            for cm, nm, am, dm in conds:
+                if (s & cm) == cm and not s & nm:
+                    add |= am
+                    dele |= dm
+            t = (s & ~(dele & ~add)) | add
+        else:
+            t = (s & self._keeps[i]) | self._adds[i]
+        close = self._close
+        return t if close is None else close(t)
 
 
 def _extract(

@@ -35,8 +35,12 @@ every real state a complement holds exactly when its fact is false, and a
 real step that deletes a fact adds its complement in the relaxation, so
 every real plan is a relaxed plan.
 
-Everything is stored in plain lists indexed by integers, which is what makes
-the pure-Python inner loops fast.
+Rows are stored twice, indexed by integers: as lists of tuples (read by
+h^max, h^FF and LM-cut's verify mode) and as flat native-int vectors with
+row offsets (CSR, read by the compiled LM-cut).  The construction is part
+of every search's time, so it allocates nothing per operator beyond its two
+rows: stamp marks in vectors find duplicates, and the per-fact operator
+lists are CSR transposes built by counting.
 """
 
 from __future__ import annotations
