@@ -406,18 +406,21 @@ def test_hmax_and_ff_on_a_longer_chain() -> None:
 
 # -- agreement with Fast Downward's initial LM-cut values -----------------------------------
 
-# Differences with this grounder's fact order.  All are tie-breaking effects: LM-cut's
-# value depends on which maximal precondition becomes an operator's supporter and on the
-# order of queue operations; FD orders facts by its SAS+ variables (causal-graph order),
-# which a STRIPS grounding cannot reproduce.  Every value stays <= the optimal cost.
+# Differences with this relaxation's precondition order (the causal order of the
+# predicates, see ``_precondition_keys``).  All are tie-breaking effects: LM-cut's value
+# depends on which maximal precondition becomes an operator's supporter and on the order
+# of queue operations; FD orders facts by its SAS+ variables (a causal-graph order over
+# variables found by its invariant synthesis), which a predicate-level order only
+# approximates.  Every value stays <= the optimal cost.
 KNOWN_DIFFERENCES = {
-    "depot/p02.pddl": (14, 12),
-    "depot/p03.pddl": (19, 17),
+    "depot/p02.pddl": (13, 12),
+    "depot/p03.pddl": (18, 17),
     "elevators-opt08-strips/p02.pddl": (20, 19),
     "elevators-opt08-strips/p05.pddl": (25, 31),
-    "rovers/p03.pddl": (9, 8),
+    "rovers/p05.pddl": (16, 18),
+    "transport-opt08-strips/p03.pddl": (142, 131),
     "transport-opt08-strips/p04.pddl": (153, 138),
-    "transport-opt08-strips/p05.pddl": (173, 172),
+    "transport-opt08-strips/p05.pddl": (158, 172),
 }
 """problem -> (ours, FD's) initial LM-cut value."""
 
@@ -688,9 +691,14 @@ def _reference_relaxation(t: GroundTask) -> dict[str, object]:
 
     Follows the definition in ``delta.planning.heuristics._relaxed``: complements
     ``n + f`` for facts occurring negatively, one relaxed copy per conditional
-    effect, operators visited in ``(action, args)`` order, axioms as zero-cost
-    operators, the goal operator last, irrelevant operators dropped.
+    effect, operators visited in ``(action, args)`` order, precondition rows in
+    the order of ``_precondition_keys`` (checked on its own below), the goal
+    row in decreasing fact ids, axioms as zero-cost operators, the goal
+    operator last, irrelevant operators dropped.
     """
+    from delta.planning.heuristics._relaxed import _precondition_keys
+
+    keys = _precondition_keys(t)
     n = t.num_facts
     negated = set(t.goal_neg)
     for o in t.operators:
@@ -713,7 +721,7 @@ def _reference_relaxation(t: GroundTask) -> dict[str, object]:
     def add(pre: list[int], eff: list[int], cost: int, own: int, group: int) -> bool:
         eff_u = [e for e in unique(eff) if e not in set(pre)]
         if eff_u:
-            rows.append((sorted(pre, reverse=True) or [top], eff_u, cost, own, group))
+            rows.append((sorted(pre, key=keys.__getitem__) or [top], eff_u, cost, own, group))
         return bool(eff_u)
 
     order = sorted(
@@ -875,3 +883,44 @@ def test_search_transition_is_the_task_successor(t: GroundTask, states: list[int
                 assert (s & keeps[i]) | adds[i] == expected
             else:
                 assert transition(s, i) == expected
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tasks())
+def test_precondition_order_follows_the_causal_graph(t: GroundTask) -> None:
+    """Row order keys: predicates by strongly connected component of the causal
+    graph, in topological order (sources first), then fact id; complements right
+    after their fact."""
+    import networkx as nx
+
+    from delta.planning.heuristics._relaxed import _precondition_keys
+
+    keys = _precondition_keys(t)
+    n = t.num_facts
+    assert len(keys) == 2 * n and len(set(keys)) == 2 * n
+    assert all(keys[n + f] == keys[f] + 1 for f in range(n))
+    pred = [a.predicate for a in t.facts]
+    g = nx.DiGraph()
+    g.add_nodes_from(pred)
+    first: dict[str, GroundOperator] = {}
+    for o in t.operators:
+        first.setdefault(o.action, o)
+    for o in first.values():
+        reads = {pred[f] for f in (*o.pre, *o.pre_neg)}
+        writes = {pred[f] for f in (*o.add, *o.delete)}
+        for c in o.cond_effects:
+            reads |= {pred[f] for f in (*c.cond, *c.cond_neg)}
+            writes |= {pred[f] for f in (*c.add, *c.delete)}
+        g.add_edges_from((a, b) for a in reads | writes for b in writes if a != b)
+    scc = {p: i for i, comp in enumerate(nx.strongly_connected_components(g)) for p in comp}
+    # facts of one component are contiguous and in id order ...
+    for f in range(n):
+        for h in range(n):
+            if scc[pred[f]] == scc[pred[h]]:
+                assert (keys[f] < keys[h]) == (f < h)
+    # ... and components come in topological order
+    for a, b in g.edges:
+        if scc[a] != scc[b]:
+            fa = [f for f in range(n) if pred[f] == a]
+            fb = [f for f in range(n) if pred[f] == b]
+            assert max(keys[f] for f in fa) < min(keys[f] for f in fb)

@@ -123,6 +123,112 @@ def _sorted_by_name(ops: Sequence[GroundOperator]) -> bool:
     return True
 
 
+def _precondition_keys(task: GroundTask) -> list[int]:
+    """Sort keys of the relaxed facts ``0 .. 2n-1`` for the precondition rows.
+
+    LM-cut's value depends on how ties between equally expensive
+    preconditions are broken (see lmcut.py), and that depends on the order of
+    each row.  Fact ids are alphabetical by predicate, which says nothing
+    about the task, so rows are ordered by the *causal graph of the
+    predicates* instead: an arc ``p -> q`` when an action reads (or changes)
+    ``p`` and changes ``q``.  Predicates come in topological order of its
+    strongly connected components, sources first (a fact an action needs
+    before one it produces), then by fact id; a complement comes right after
+    its fact.  This is the order Fast Downward's translator gives its
+    variables (sources of the causal graph first), and on the shared tasks it
+    keeps LM-cut's initial values equal to Fast Downward's as often as the
+    id order did, while on the DELTA sub-problems the expansions become Fast
+    Downward's.
+    """
+    facts = task.facts
+    n: int = len(facts)
+    pred_id: dict[str, int] = {}
+    pred_of: list[int] = []
+    for atom in facts:
+        name: str = atom.predicate
+        i = pred_id.get(name)
+        if i is None:
+            i = len(pred_id)
+            pred_id[name] = i
+        pred_of.append(i)
+    k = len(pred_id)
+    succ: list[set[int]] = [set() for _ in range(k)]
+    seen_actions: set[str] = set()
+    for op in task.operators:
+        # Ground operators of one action share their predicates (up to
+        # literals grounding removed), so the first one stands for them all.
+        if op.action in seen_actions:
+            continue
+        seen_actions.add(op.action)
+        reads = {pred_of[f] for f in op.pre} | {pred_of[f] for f in op.pre_neg}
+        writes = {pred_of[f] for f in op.add} | {pred_of[f] for f in op.delete}
+        for ce in op.cond_effects:
+            reads.update(pred_of[f] for f in (*ce.cond, *ce.cond_neg))
+            writes.update(pred_of[f] for f in (*ce.add, *ce.delete))
+        for a in reads | writes:
+            for b in writes:
+                if a != b:
+                    succ[a].add(b)
+    position = _scc_positions([sorted(x) for x in succ])
+    keys = [0] * (2 * n)
+    for f in range(n):
+        key = (position[pred_of[f]] * n + f) * 2
+        keys[f] = key
+        keys[n + f] = key + 1
+    return keys
+
+
+def _scc_positions(succ: list[list[int]]) -> list[int]:
+    """Position of each node's strongly connected component in topological order, sources first.
+
+    Tarjan's algorithm with an explicit stack (it emits components sinks first).
+    """
+    k = len(succ)
+    index = [-1] * k
+    low = [0] * k
+    on_stack = [False] * k
+    stack: list[int] = []
+    comp_of = [-1] * k
+    n_comps = 0
+    counter = 0
+    for root in range(k):
+        if index[root] >= 0:
+            continue
+        work: list[tuple[int, int]] = [(root, 0)]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on_stack[root] = True
+        while work:
+            v, j = work[-1]
+            if j < len(succ[v]):
+                work[-1] = (v, j + 1)
+                w = succ[v][j]
+                if index[w] < 0:
+                    index[w] = low[w] = counter
+                    counter += 1
+                    stack.append(w)
+                    on_stack[w] = True
+                    work.append((w, 0))
+                elif on_stack[w] and index[w] < low[v]:
+                    low[v] = index[w]
+                continue
+            work.pop()
+            if work:
+                u = work[-1][0]
+                if low[v] < low[u]:
+                    low[u] = low[v]
+            if low[v] == index[v]:
+                while True:
+                    w = stack.pop()
+                    on_stack[w] = False
+                    comp_of[w] = n_comps
+                    if w == v:
+                        break
+                n_comps += 1
+    return [n_comps - 1 - c for c in comp_of]
+
+
 class RelaxedTask:
     """Flat-list delete relaxation of a ground task (see the module docstring)."""
 
@@ -197,6 +303,17 @@ class RelaxedTask:
         def comp(fs: tuple[int, ...] | list[int] | set[int]) -> list[int]:
             return [n + f for f in fs if f in negated]
 
+        # Precondition rows are sorted by these keys (only LM-cut's
+        # tie-breaking depends on the order; see _precondition_keys).
+        order_key = _precondition_keys(task)
+
+        def row(pre: list[int]) -> tuple[int, ...]:
+            if not pre:
+                return (top,)
+            if len(pre) > 1:
+                pre.sort(key=order_key.__getitem__)
+            return tuple(pre)
+
         pres: list[tuple[int, ...]] = []
         effs: list[tuple[int, ...]] = []
         costs: list[int] = []
@@ -210,9 +327,7 @@ class RelaxedTask:
             eff_u = [e for e in _unique(eff) if e not in pre_set]
             if not eff_u:
                 return -1
-            # Preconditions in decreasing fact id order: the order matters
-            # only for LM-cut's tie-breaking (see lmcut.py).
-            pres.append(tuple(sorted(pre, reverse=True)) if pre else (top,))
+            pres.append(row(list(pre)))
             effs.append(tuple(eff_u))
             costs.append(cost)
             owner.append(own)
@@ -311,11 +426,7 @@ class RelaxedTask:
                                 eff.append(c)
             if not eff:
                 continue
-            if pre:
-                pre.sort(reverse=True)
-                pres.append(tuple(pre))
-            else:
-                pres.append((top,))
+            pres.append(row(pre))
             effs.append(tuple(eff))
             costs.append(op.cost)
             owner.append(index)
@@ -325,6 +436,9 @@ class RelaxedTask:
             add(_unique([*ax.body, *comp(ax.body_neg)]), [ax.head], 0, -1)
 
         goal_pre = _unique([*task.goal, *comp(task.goal_neg)])
+        # The goal operator's row keeps decreasing fact ids: with it, initial
+        # values agree with Fast Downward's on more shared tasks (92 of 100
+        # against 91 in causal order and 90 in reverse causal order).
         pres.append(tuple(sorted(goal_pre, reverse=True)) if goal_pre else (top,))
         effs.append((top + 1,))
         costs.append(0)

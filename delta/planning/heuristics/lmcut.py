@@ -40,6 +40,10 @@ incremental update keeps the current supporter unless another precondition
 is strictly more expensive (then the first such); while marking the goal zone,
 a zero-cost operator prefers a tied precondition without zero-cost achievers,
 or one already in the goal zone ("border" and "goal zone detection").
+Which of several tied preconditions is "first" is the order of the
+precondition rows of the relaxed task: the causal order of the predicates
+(see ``_precondition_keys`` in ``_relaxed.py``), which Fast Downward's
+variable order approximates too.
 
 Admissibility with conditional effects and axioms
 -------------------------------------------------
