@@ -2,18 +2,26 @@
 
 The grammar recognises the structure of a domain or problem file::
 
-    domain  := "(" "define" "(" "domain" NAME ")" dsection* ")"
-    dsection:= "(" ":action" NAME (KEY ITEM)* ")"
-             | "(" ":derived" ITEM ITEM ")"
-             | "(" KEY BODY ")"
-    problem := "(" "define" "(" "problem" NAME ")" "(" KEY BODY ")"* ")"
+    domain  := header section* ")"
+    problem := header section* ")"
+    header  := "(" "define" "(" KIND NAME ")"
+    section := "(" KEY BODY ")"
 
-where ``BODY`` (the contents of ``:predicates``, ``:objects``, ``:init``,
-``:goal``, ...) and ``ITEM`` (one parameter list, precondition or effect) are
-read by the fast located reader of :mod:`delta.pddl._sexpr` through the
-custom pyparsing tokens :class:`_Body` and :class:`_Item`.  This keeps the
-grammar declarative while bulk sections (a 1 MB ``:init``) cost one regular
-expression scan instead of one pyparsing match per token.
+Each is one pyparsing element: the header a custom token (:class:`_Header`,
+one regular expression), a section the custom token :class:`_Section`, which
+matches ``"(" KEY`` and has the fast located reader of
+:mod:`delta.pddl._sexpr` read ``BODY`` (the contents of ``:predicates``,
+``:action``, ``:objects``, ``:goal``, ...) up to the matching ``)``.  In a
+problem, the body of ``(:init ...)`` goes to a bulk reader
+(:func:`_read_init`) that builds the common simple facts directly.  This keeps
+the grammar declarative while bulk sections (a 1 MB ``:init``) cost one
+regular expression scan instead of one pyparsing match per token, and the
+pyparsing work per file to a handful of matches.  The inner structure of a
+section (an action's ``:parameters``, ``:precondition`` and ``:effect``, a
+derived predicate's head and body) is checked by the interpreter in
+:mod:`delta.pddl.parser`, which gives the precise message for every mistake;
+matching it in the grammar as well would only cost time (a dozen pyparsing
+matches per action).
 
 The parse result is the same located :class:`~delta.pddl._sexpr.SList`
 tree that :func:`delta.pddl._sexpr.read` builds, so the interpreter in
@@ -31,8 +39,8 @@ from typing import Any
 
 import pyparsing as pp
 
-from delta.pddl._sexpr import SList, Source, read_items
-from delta.pddl.model import Atom, FunctionTerm, Loc, NumericInit
+from delta.pddl._sexpr import SList, Source, new_loc, read_items
+from delta.pddl.model import Atom, FunctionTerm, NumericInit
 
 __all__ = ["BulkInit", "parse_skeleton"]
 
@@ -47,48 +55,66 @@ class _Sym:
         self.pos = pos
 
 
-class _Body(pp.Token):
-    """Everything up to the ``)`` closing the current list, read by the fast reader."""
+_OPEN_KEY = re.compile(r"\(\s*(:[^\s();?]+)")
 
-    def __init__(self) -> None:
+
+class _Section(pp.Token):
+    """A whole section ``(:keyword ...)``: the keyword by a regular expression, the
+    rest (up to the matching ``)``) by the fast reader, or, with ``bulk_init``,
+    an ``(:init ...)`` section by the bulk reader of initial facts."""
+
+    def __init__(self, *, bulk_init: bool) -> None:
         super().__init__()
-        self.name = "section body"
-        self.mayReturnEmpty = True
-        self.mayIndexError = False
-        self.src: Source | None = None
-
-    def parseImpl(self, instring: str, loc: int, do_actions: bool = True) -> Any:
-        src = self.src
-        assert src is not None
-        body, end = read_items(src, loc, loc, until_close=True, depth=1)
-        return end, [_Splice(body)]
-
-
-class _Item(pp.Token):
-    """One item (a symbol or a balanced list) read by the fast reader."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.name = "a value"
+        self.name = "'(:keyword ...)'"
+        self.errmsg = "Expected '(:keyword ...)'"
         self.mayReturnEmpty = False
         self.mayIndexError = False
+        self.bulk_init = bulk_init
         self.src: Source | None = None
 
     def parseImpl(self, instring: str, loc: int, do_actions: bool = True) -> Any:
-        if loc >= len(instring) or instring[loc] == ")":
-            raise pp.ParseException(instring, loc, "expected a value", self)
+        m = _OPEN_KEY.match(instring, loc)
+        if m is None:
+            raise pp.ParseException(instring, loc, self.errmsg, self)
         src = self.src
         assert src is not None
-        if instring[loc] == "(":
-            inner, end = read_items(src, loc + 1, loc, until_close=True, depth=2)
-            return end + 1, [inner]
-        if instring[loc] == ":":
-            raise pp.ParseException(instring, loc, "expected a value, found a keyword", self)
-        j = loc + 1
-        n = len(instring)
-        while j < n and not instring[j].isspace() and instring[j] not in "();?":
-            j += 1
-        return j, [_Sym(instring[loc:j], loc)]
+        key = m.group(1)
+        section: SList
+        if self.bulk_init and key == ":init":
+            section, end = _read_init(src, m.end())
+            section.pos = loc
+        else:
+            section, end = read_items(src, m.end(), loc, until_close=True, depth=1)
+        section.items.insert(0, key)
+        section.ipos.insert(0, m.start(1))
+        return end + 1, [section]
+
+
+class _Header(pp.Token):
+    """``(define (KIND NAME)``: the opening of a file, as ``(``, ``define`` and the
+    located list ``(KIND NAME)``."""
+
+    def __init__(self, kind: str) -> None:
+        super().__init__()
+        word = r"(?![^\s();?])"  # a word ends where the reader's token ends
+        self.re = re.compile(
+            rf"(\()\s*(define){word}\s*(\()\s*({re.escape(kind)}){word}"
+            r"\s*([^\s();?:][^\s();?]*)\s*(\))"
+        )
+        self.name = f"'(define ({kind} NAME)'"
+        self.errmsg = f"Expected {self.name}"
+        self.mayReturnEmpty = False
+        self.mayIndexError = False
+
+    def parseImpl(self, instring: str, loc: int, do_actions: bool = True) -> Any:
+        m = self.re.match(instring, loc)
+        if m is None:
+            raise pp.ParseException(instring, loc, self.errmsg, self)
+        head = SList(m.start(3))
+        head.end = m.start(6)
+        head.items.extend(m.group(4, 5))
+        head.ipos.extend((m.start(4), m.start(5)))
+        return m.end(), [_Sym("(", m.start(1)), _Sym("define", m.start(2)), head]
 
 
 _SIMPLE = re.compile(r"\s*(\()\s*([^\s()?:;\-][^\s()?;]*)((?:\s+[^\s();?]+)*)\s*\)")
@@ -118,91 +144,70 @@ class BulkInit(SList):
         self.entry_pos: list[int] = []
 
 
-class _BulkBody:
-    """Wraps a :class:`BulkInit` until the enclosing ``(:init ...)`` is assembled."""
-
-    __slots__ = ("body",)
-
-    def __init__(self, body: BulkInit) -> None:
-        self.body = body
-
-
 def _args_ok(args: list[str]) -> bool:
     return all(a[0] != ":" and a != "-" and a != "?" for a in args)
 
 
-class _InitBody(pp.Token):
-    """The body of ``(:init ...)``: simple facts matched by one regex each."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.name = "initial facts"
-        self.mayReturnEmpty = True
-        self.mayIndexError = False
-        self.src: Source | None = None
-
-    def parseImpl(self, instring: str, loc: int, do_actions: bool = True) -> Any:
-        src = self.src
-        assert src is not None
-        src.check_characters()
-        end = src.closing(loc)
-        body = BulkInit(loc)
-        entries = body.entries
-        add = entries.append
-        add_pos = body.entry_pos.append
-        starts = src.line_starts()
-        file = src.file
-        low = src.low
-        simple = _SIMPLE.match
-        numeric = _NUMERIC.match
-        pos = loc
-        while True:
-            m = simple(low, pos, end + 1)
-            if m is not None:
-                head, rest = m.group(2, 3)
-                args = rest.split()
-                if head not in _SPECIAL and (
-                    (":" not in rest and "-" not in rest) or _args_ok(args)
-                ):
-                    at = m.start(1)
-                    i = bisect_right(starts, at) - 1
-                    add(Atom(head, tuple(args), Loc(file, i + 1, at - starts[i] + 1)))
-                    add_pos(at)
-                    pos = m.end()
-                    continue
-            m = numeric(low, pos, end + 1)
-            if m is not None:
-                rest = m.group(4)
-                args = rest.split()
-                if (":" not in rest and "-" not in rest) or _args_ok(args):
-                    at, fat = m.start(1), m.start(2)
-                    num = m.group(5)
-                    value: int | float = int(num) if _INT.match(num) else float(num)
-                    i = bisect_right(starts, fat) - 1
-                    fl = FunctionTerm(
-                        m.group(3), tuple(args), Loc(file, i + 1, fat - starts[i] + 1)
-                    )
-                    i = bisect_right(starts, at) - 1
-                    add(NumericInit(fl, value, Loc(file, i + 1, at - starts[i] + 1)))
-                    add_pos(at)
-                    pos = m.end()
-                    continue
-            pos = _SPACE.match(low, pos).end()  # type: ignore[union-attr]
-            if pos >= end:
-                break
-            if low[pos] == "(":
-                inner, close = read_items(src, pos + 1, pos, until_close=True, depth=2)
-                add(inner)
-                add_pos(pos)
-                pos = close + 1
-            else:
-                t = _SYMBOL.match(low, pos)
-                assert t is not None
-                add(t.group())
-                add_pos(pos)
-                pos = t.end()
-        body.end = end
-        return end, [_BulkBody(body)]
+def _read_init(src: Source, loc: int) -> tuple[BulkInit, int]:
+    """The body of ``(:init ...)`` from offset ``loc``: simple facts matched by one
+    regex each.  Returns it and the offset of the closing ``)``."""
+    src.check_characters()
+    end = src.closing(loc)
+    body = BulkInit(loc)
+    entries = body.entries
+    add = entries.append
+    add_pos = body.entry_pos.append
+    starts = src.line_starts()
+    file = src.file
+    low = src.low
+    simple = _SIMPLE.match
+    numeric = _NUMERIC.match
+    pos = loc
+    while True:
+        m = simple(low, pos, end + 1)
+        if m is not None:
+            head, rest = m.group(2, 3)
+            args = rest.split()
+            if head not in _SPECIAL and ((":" not in rest and "-" not in rest) or _args_ok(args)):
+                at = m.start(1)
+                i = bisect_right(starts, at) - 1
+                add(Atom(head, tuple(args), new_loc(file, i + 1, at - starts[i] + 1)))
+                add_pos(at)
+                pos = m.end()
+                continue
+        m = numeric(low, pos, end + 1)
+        if m is not None:
+            rest = m.group(4)
+            args = rest.split()
+            if (":" not in rest and "-" not in rest) or _args_ok(args):
+                at, fat = m.start(1), m.start(2)
+                num = m.group(5)
+                value: int | float = int(num) if _INT.match(num) else float(num)
+                i = bisect_right(starts, fat) - 1
+                fl = FunctionTerm(
+                    m.group(3), tuple(args), new_loc(file, i + 1, fat - starts[i] + 1)
+                )
+                i = bisect_right(starts, at) - 1
+                add(NumericInit(fl, value, new_loc(file, i + 1, at - starts[i] + 1)))
+                add_pos(at)
+                pos = m.end()
+                continue
+        pos = _SPACE.match(low, pos).end()  # type: ignore[union-attr]
+        if pos >= end:
+            break
+        if low[pos] == "(":
+            inner, close = read_items(src, pos + 1, pos, until_close=True, depth=2)
+            add(inner)
+            add_pos(pos)
+            pos = close + 1
+        else:
+            t = _SYMBOL.match(low, pos)
+            assert t is not None
+            add(t.group())
+            add_pos(pos)
+            pos = t.end()
+    body.end = end
+    return body, end
 
 
 class _Terminal(pp.Token):
@@ -231,16 +236,6 @@ class _Terminal(pp.Token):
         return m.end(), [_Sym(m.group(g), m.start(g)) for g in range(1, self.groups + 1)]
 
 
-class _Splice:
-    """The items of a section body, spliced into the enclosing list."""
-
-    __slots__ = ("ipos", "items")
-
-    def __init__(self, body: SList) -> None:
-        self.items = body.items
-        self.ipos = body.ipos
-
-
 def _make_list(toks: pp.ParseResults) -> SList:
     """Assemble a located :class:`SList` from ``( piece... )``."""
     parts = list(toks)
@@ -252,16 +247,6 @@ def _make_list(toks: pp.ParseResults) -> SList:
         if isinstance(t, _Sym):
             out.items.append(t.text)
             out.ipos.append(t.pos)
-        elif isinstance(t, _BulkBody):
-            bulk = t.body
-            bulk.pos = out.pos
-            bulk.end = out.end
-            bulk.items[:0] = out.items
-            bulk.ipos[:0] = out.ipos
-            out = bulk
-        elif isinstance(t, _Splice):
-            out.items.extend(t.items)
-            out.ipos.extend(t.ipos)
         else:
             assert isinstance(t, SList)
             out.items.append(t)
@@ -273,43 +258,25 @@ class _Grammar:
     """The compiled skeleton grammar; one instance per parse (it holds the source)."""
 
     def __init__(self) -> None:
-        end = r"(?![^\s();?])"  # a word ends where the reader's token ends
         rp = _Terminal(r"\)", "')'")
-        name = _Terminal(r"[^\s();?:][^\s();?]*", "a name")
-        key = _Terminal(r":[^\s();?]+", "a ':keyword'")
-        open_key = _Terminal(r"(\()\s*(:[^\s();?]+)", "'(:keyword'")
-        self.body = _Body()
-        self.item = _Item()
-        self.init = _InitBody()
-
-        def kw(word: str) -> pp.ParserElement:
-            """``( word``: an opening parenthesis and a keyword, as two tokens."""
-            return _Terminal(r"(\()\s*(" + re.escape(word) + r")" + end, f"'({word}'")
-
-        def header(kind: str) -> pp.ParserElement:
-            return kw("define") + (kw(kind) + name + rp).set_parse_action(_make_list)
-
-        action = (kw(":action") + name + pp.ZeroOrMore(key + self.item) + rp).set_parse_action(
-            _make_list
-        )
-        derived = (kw(":derived") + self.item + self.item + rp).set_parse_action(_make_list)
-        section = (open_key + self.body + rp).set_parse_action(_make_list)
-        init = (kw(":init") + self.init + rp).set_parse_action(_make_list)
-        self.domain = (
-            header("domain") + pp.ZeroOrMore(action | derived | section) + rp
-        ).set_parse_action(_make_list) + pp.StringEnd()
-        self.domain.parse_with_tabs()
-        self.problem = (header("problem") + pp.ZeroOrMore(init | section) + rp).set_parse_action(
+        self.section = _Section(bulk_init=False)
+        self.problem_section = _Section(bulk_init=True)
+        self.domain = (_Header("domain") + pp.ZeroOrMore(self.section) + rp).set_parse_action(
             _make_list
         ) + pp.StringEnd()
+        self.domain.parse_with_tabs()
+        self.problem = (
+            _Header("problem") + pp.ZeroOrMore(self.problem_section) + rp
+        ).set_parse_action(_make_list) + pp.StringEnd()
         self.problem.parse_with_tabs()
 
     def parse(self, src: Source, kind: str) -> SList:
-        self.body.src = src
-        self.item.src = src
-        self.init.src = src
+        self.section.src = src
+        self.problem_section.src = src
         expr = self.domain if kind == "domain" else self.problem
-        result = expr.parse_string(src.low, parse_all=True)
+        # The expression ends with StringEnd, so parse_all (which builds two more
+        # elements on every call) would check nothing more.
+        result = expr.parse_string(src.low)
         define = result[0]
         assert isinstance(define, SList)
         top = SList(-1)

@@ -20,10 +20,33 @@ from delta.pddl.model import Loc
 MAX_DEPTH = 200
 
 _TOKEN = re.compile(r"(\s*)([()]|;[^\n]*|\??[^\s();?]+|\?)")
+#: The characters PDDL text may contain (a regular-expression class).
+_CHARS = r"\s\w()\-:?.=<>+*/!@;"
 #: Characters that cannot appear in PDDL outside comments (comments are matched to skip them).
-_BAD = re.compile(r";[^\n]*|[^\s\w()\-:?.=<>+*/!@;]")
-_PAREN = re.compile(r"[()]")
+_BAD = re.compile(rf";[^\n]*|[^{_CHARS}]")
+#: The ASCII characters of ``_CHARS``, as bytes (for a fast whole-text check).
+_ASCII_OK = bytes(i for i in range(128) if re.match(f"[{_CHARS}]", chr(i)))
 _COMMENT = re.compile(r";[^\n]*")
+
+_new_object = object.__new__
+_SET_FILE = vars(Loc)["file"].__set__
+_SET_LINE = vars(Loc)["line"].__set__
+_SET_COLUMN = vars(Loc)["column"].__set__
+
+
+def new_loc(file: str | None, line: int, column: int) -> Loc:
+    """``Loc(file, line, column)``, built faster (the parser makes one per model object).
+
+    Sets the slots directly, skipping the frozen dataclass's ``__init__``; the
+    result equals (and hashes like) the one of the constructor.
+    """
+    loc: Loc = _new_object(Loc)
+    _SET_FILE(loc, file)
+    _SET_LINE(loc, line)
+    _SET_COLUMN(loc, column)
+    return loc
+
+
 _NEWLINE = re.compile(r"\n")
 
 
@@ -64,7 +87,13 @@ class Source:
         """Raise a syntax error at the first character that cannot appear in PDDL."""
         if self._checked:
             return
-        for m in _BAD.finditer(self.low):
+        low = self.low
+        # Fast path: ASCII text made only of accepted characters has nothing to
+        # report; otherwise the scan below finds the first offending character.
+        if low.isascii() and not low.encode("ascii").translate(None, _ASCII_OK):
+            self._checked = True
+            return
+        for m in _BAD.finditer(low):
             ch = m.group()
             if ch[0] != ";":
                 raise self.syntax_error(
@@ -94,15 +123,18 @@ class Source:
 
     def closing(self, start: int) -> int:
         """Offset of the ``)`` closing the list whose contents start at ``start``."""
-        depth = 0
-        for m in _PAREN.finditer(self.low, start):
-            if m.group() == "(":
-                depth += 1
-            else:
-                if depth == 0:
-                    return m.start()
-                depth -= 1
-        raise self.syntax_error(len(self.text), "unbalanced parentheses", "')'")
+        low = self.low
+        depth = 0  # lists opened and not yet closed since ``start``
+        pos = start
+        while True:
+            close = low.find(")", pos)
+            if close < 0:
+                raise self.syntax_error(len(self.text), "unbalanced parentheses", "')'")
+            depth += low.count("(", pos, close)
+            if depth == 0:
+                return close
+            depth -= 1
+            pos = close + 1
 
     def line_starts(self) -> list[int]:
         """Offsets at which each line starts."""
@@ -121,9 +153,11 @@ class Source:
 
     def loc(self, offset: int) -> Loc:
         """The :class:`Loc` of ``offset``."""
-        starts = self._line_starts()
+        starts = self._starts
+        if starts is None:
+            starts = self._line_starts()
         i = bisect_right(starts, offset) - 1
-        return Loc(self.file, i + 1, offset - starts[i] + 1)
+        return new_loc(self.file, i + 1, offset - starts[i] + 1)
 
     def line_text(self, line: int) -> str:
         """The text of 1-based ``line`` (without its newline)."""
@@ -191,32 +225,33 @@ def read_items(
     pop = stack.pop
     limit = MAX_DEPTH - depth
     src.check_characters()
+    low = src.low
     if until_close:
         end = src.closing(start)
-        toks, offs = src.tokens(start, end + 1)
+        found = _TOKEN.findall(low, start, end + 1)
     else:
-        toks, offs = src.tokens()
+        found = _TOKEN.findall(low)
     items = cur.items
     ipos = cur.ipos
-    for k in range(len(toks)):
-        tok = toks[k]
-        c = tok[0]
-        if c == "(":
-            new = SList(offs[k])
+    # One pass over (whitespace, token) pairs; ``at`` is the offset of ``tok``.
+    at = start
+    for ws, tok in found:
+        at += len(ws)
+        if tok == "(":
+            new = SList(at)
             items.append(new)
-            ipos.append(new.pos)
+            ipos.append(at)
             push(cur)
             cur = new
             items = new.items
             ipos = new.ipos
             if len(stack) > limit:
                 raise src.syntax_error(
-                    new.pos,
+                    at,
                     f"parentheses nested more than {MAX_DEPTH} levels deep",
                     "a shallower formula",
                 )
-        elif c == ")":
-            at = offs[k]
+        elif tok == ")":
             if not stack:
                 if until_close:
                     top.end = at
@@ -226,9 +261,10 @@ def read_items(
             cur = pop()
             items = cur.items
             ipos = cur.ipos
-        else:
+        elif tok[0] != ";":  # comments are blanked in ``low``; kept for safety
             items.append(tok)
-            ipos.append(offs[k])
+            ipos.append(at)
+        at += len(tok)
     if stack and not until_close:
         misplaced = _misplaced_section(stack[1] if len(stack) > 1 else cur)
         if misplaced is not None:

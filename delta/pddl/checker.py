@@ -318,9 +318,18 @@ class _Checker:
             for t in a.args:
                 self.term_types(t, env, a.loc)
             return
+        objects = self.objects
+        compat = self._compat
         for i, (t, p) in enumerate(zip(a.args, pd.params)):
-            have = self.term_types(t, env, a.loc)
-            if have is not None and not self.compatible(have, p.types):
+            # term_types and compatible, with their common case inlined
+            have = env.get(t) if t[0] == "?" else objects.get(t)
+            if have is None:
+                self.term_types(t, env, a.loc)  # reports the undeclared term
+                continue
+            ok = compat.get((have, p.types))
+            if ok is None:
+                ok = self.compatible(have, p.types)
+            if not ok:
                 shown = have[0] if len(have) == 1 else "(either " + " ".join(have) + ")"
                 self.report(
                     a.loc,

@@ -15,11 +15,11 @@ does not handle, and :class:`~delta.errors.PDDLSemanticError` (from
 escapes: deep nesting, binary junk or truncated text all give located errors.
 
 How it works: a pyparsing grammar (:mod:`delta.pddl._grammar`) recognises the
-skeleton of a file (``(define (domain NAME) (:section ...) ...)``, and inside
-``(:action ...)`` / ``(:derived ...)`` the keyword structure), and a fast
-regular-expression reader (:mod:`delta.pddl._sexpr`) reads the bodies
-(formulas, typed lists, ``:init``, ``:objects``, goals) as located nested
-lists, which this module turns into model objects.
+skeleton of a file (``(define (domain NAME) (:section ...) ...)``), and a fast
+regular-expression reader (:mod:`delta.pddl._sexpr`) reads the section bodies
+(actions, formulas, typed lists, ``:init``, ``:objects``, goals) as located
+nested lists, which this module turns into model objects (checking, with
+located messages, the structure inside sections such as an action's keywords).
 
 Normal form of the result (what the writer and round-trip tests rely on):
 
@@ -75,6 +75,7 @@ from delta.pddl.model import (
     FunctionTerm,
     Imply,
     Increase,
+    Loc,
     Metric,
     Not,
     NumericExpr,
@@ -121,6 +122,14 @@ _PROBLEM_SECTIONS = (":domain", ":requirements", ":objects", ":init", ":goal", "
 _ACTION_KEYS = (":parameters", ":precondition", ":effect")
 _NUMERIC_COMPARISONS = frozenset({"<", ">", "<=", ">="})
 _NUMERIC_EFFECTS = frozenset({"decrease", "assign", "scale-up", "scale-down"})
+#: Heads of :meth:`_Builder.formula` lists that are not simply atoms.
+_FORMULA_HEADS = frozenset(
+    {"and", "or", "not", "imply", "exists", "forall", "=", "preference"} | _NUMERIC_COMPARISONS
+)
+#: Heads of :meth:`_Builder.effect` lists that are not simply add effects.
+_EFFECT_HEADS = frozenset(
+    {"and", "not", "when", "forall", "increase", "or", "exists", "imply", "="} | _NUMERIC_EFFECTS
+)
 _INT = re.compile(r"[-+]?\d+$")
 _FLOAT = re.compile(r"[-+]?(\d+\.\d*|\.\d+|\d+)$")
 _NAME_ERR_CHARS = frozenset("?:")
@@ -371,11 +380,13 @@ class _Builder:
                 f"expected a predicate name or connective, found '{self.show(head, ipos[0])}'",
                 "a predicate name, and, or, not, imply, exists, forall or =",
             )
+        if head not in _FORMULA_HEADS:  # the common case: a plain atom
+            return self.atom(node, loc)
         d = depth + 1
         if head == "and":
-            return And(tuple(self.formula(items[i], ipos[i], d) for i in range(1, n)), loc)
+            return And(tuple([self.formula(items[i], ipos[i], d) for i in range(1, n)]), loc)
         if head == "or":
-            return Or(tuple(self.formula(items[i], ipos[i], d) for i in range(1, n)), loc)
+            return Or(tuple([self.formula(items[i], ipos[i], d) for i in range(1, n)]), loc)
         if head == "not":
             self.arity(node, 1, "(not FORMULA)")
             return Not(self.formula(items[1], ipos[1], d), loc)
@@ -410,11 +421,16 @@ class _Builder:
                 form,
             )
 
-    def atom(self, node: SList, loc: object = None) -> Atom:
+    def atom(self, node: SList, loc: Loc | None = None) -> Atom:
+        """``(pred term ...)``; ``loc`` is the location of ``node`` when already known."""
         items, ipos = node.items, node.ipos
         pred = self.name(items[0], ipos[0], "a predicate name") if items[0] != "=" else "="
-        args = tuple(self.term(items[i], ipos[i]) for i in range(1, len(items)))
-        return Atom(pred, args, self.loc(node.pos))
+        for i in range(1, len(items)):
+            t = items[i]
+            if type(t) is not str or t[0] == ":" or t == "-" or t == "?":
+                self.term(t, ipos[i])  # raises the located error
+        args: tuple[str, ...] = tuple(items[1:])  # type: ignore[arg-type]
+        return Atom(pred, args, self.loc(node.pos) if loc is None else loc)
 
     # -- effects ----------------------------------------------------------------
 
@@ -438,8 +454,10 @@ class _Builder:
                 f"expected a predicate name or effect keyword, found '{self.show(head, ipos[0])}'",
                 "a predicate name, and, not, when, forall or increase",
             )
+        if head not in _EFFECT_HEADS:  # the common case: an add effect
+            return self.atom(node, loc)
         if head == "and":
-            return EffectAnd(tuple(self.effect(items[i], ipos[i], d) for i in range(1, n)), loc)
+            return EffectAnd(tuple([self.effect(items[i], ipos[i], d) for i in range(1, n)]), loc)
         if head == "not":
             self.arity(node, 1, "(not (pred ...))")
             inner = self.slist(items[1], ipos[1], "an atom '(pred ...)' after 'not'")
@@ -495,7 +513,7 @@ class _Builder:
                 f"'{head}' cannot appear in an effect",
                 "an effect: (pred ...), (not (pred ...)), and, when, forall or increase",
             )
-        return self.atom(node)
+        return self.atom(node, loc)
 
     def function_term(self, node: Node, offset: int) -> FunctionTerm:
         lst = self.slist(node, offset, "a function term such as (total-cost)")

@@ -80,6 +80,7 @@ from delta.planning.task import (
     GroundOperator,
     GroundTask,
     _new_ground_operator,
+    _new_ground_operator_masked,
 )
 
 __all__ = ["GroundingStats", "clear_cache", "ground"]
@@ -114,6 +115,30 @@ def _getter(slots: list[int]) -> _Getter:
     return get
 
 
+def _keys(slots: tuple[int, ...], rows: list[tuple[str, ...]]) -> Iterable[tuple[str, ...]]:
+    """What ``_getter(slots)`` gives for every row, without a Python call per row."""
+    if len(slots) == 1:
+        return zip(map(operator.itemgetter(slots[0]), rows))
+    if not slots:
+        return itertools.repeat((), len(rows))
+    get: _Getter = operator.itemgetter(*slots)
+    return map(get, rows)
+
+
+_bit = (1).__lshift__
+
+
+def _mask_column(cols: list[tuple[str, list[Any]]], n: int) -> list[int]:
+    """Per row, the bitset of the fact ids in ``cols`` (``None`` entries add nothing)."""
+    out: list[int] | None = None
+    for _, col in cols:
+        bits = (
+            list(map(_bit, col)) if None not in col else [0 if v is None else 1 << v for v in col]
+        )
+        out = bits if out is None else list(map(operator.or_, out, bits))
+    return [0] * n if out is None else out
+
+
 class _ActionPlan(NamedTuple):
     """The precompiled instantiation data of one :class:`NormalAction`."""
 
@@ -122,9 +147,11 @@ class _ActionPlan(NamedTuple):
     checks: tuple[tuple[int, _Getter, bool, set[tuple[str, ...]]], ...]
     fluents: tuple[tuple[dict[tuple[str, ...], int], _Getter, bool], ...]
     fluent_preds: tuple[str, ...]
+    fluent_slots: tuple[tuple[int, ...], ...]
     residual: list[Formula]
     simple: tuple[tuple[dict[tuple[str, ...], int], _Getter, bool], ...]
     simple_preds: tuple[str, ...]
+    simple_slots: tuple[tuple[int, ...], ...]
     complex_effects: list[SimpleEffect]
     args_of: _Getter
     args_injective: bool
@@ -182,11 +209,11 @@ class _Slots:
         s = self.index.get(term)
         if s is None:
             s = self.index[term] = len(self.template)
-            self.template.append(None if is_variable(term) else term)
+            self.template.append(None if term.startswith("?") else term)  # is_variable
         return s
 
     def atom(self, pred: str, args: Iterable[str]) -> RuleAtom:
-        return RuleAtom(pred, tuple(self(a) for a in args))
+        return RuleAtom(pred, tuple([self(a) for a in args]))
 
 
 def _strata(task: NormalTask) -> dict[str, int]:
@@ -329,7 +356,7 @@ class _Grounder:
         for p in task.predicates:
             if self.is_static(p):
                 eng.ensure(p)
-        init = sorted(task.init, key=lambda a: (a.predicate, a.args))
+        init = sorted(task.init, key=operator.attrgetter("predicate", "args"))
         for atom in init:
             if self.is_static(atom.predicate):
                 eng.add(atom.predicate, atom.args)
@@ -377,9 +404,8 @@ class _Grounder:
             params = [slots(p.name) for p in act.params]
             body, not_in, distinct = self._body(slots, _parts(act.precondition))
             head = RuleAtom(self.act_pred[k], tuple(params))
-            rules.append(Rule(head, tuple(body), tuple(not_in), tuple(distinct), ()))
-            rules[-1] = Rule(
-                head, tuple(body), tuple(not_in), tuple(distinct), tuple(slots.template)
+            rules.append(
+                Rule(head, tuple(body), tuple(not_in), tuple(distinct), tuple(slots.template))
             )
             for eff in act.effects:
                 if not isinstance(eff.literal, Atom):
@@ -413,19 +439,26 @@ class _Grounder:
     # -- facts --------------------------------------------------------------
 
     def assign_facts(self) -> None:
-        atoms = []
+        """Number the reachable fluent atoms in (predicate, arguments) order."""
+        facts = self.facts
+        fact_ids = self.fact_ids
+        ids = self.ids
+        rel = self.engine.rel
+        derived = self.task.derived
         for pred in sorted(self.fluent_preds):
-            for args in self.engine.rel.get(pred, ()):
-                atoms.append(Atom(pred, args))
-        atoms.sort(key=lambda a: (a.predicate, a.args))
-        for a in atoms:
-            self.fact_ids[a] = self.ids[(a.predicate, a.args)] = len(self.facts)
-            self.of_pred(a.predicate)[a.args] = len(self.facts)
-            self.facts.append(a)
-        self.n_assigned = len(self.facts)
-        for a in atoms:
-            if a.predicate in self.task.derived:
-                self.layer_of[self.fact_ids[a]] = self.strata[a.predicate]
+            got = rel.get(pred)
+            if not got:
+                continue
+            of_pred = self.of_pred(pred)
+            layer = self.strata[pred] if pred in derived else None
+            for args in sorted(got):
+                i = len(facts)
+                atom = Atom(pred, args)
+                fact_ids[atom] = ids[(pred, args)] = of_pred[args] = i
+                facts.append(atom)
+                if layer is not None:
+                    self.layer_of[i] = layer
+        self.n_assigned = len(facts)
 
     def new_fact(self, atom: Atom) -> int:
         i = self.fact_ids.get(atom)
@@ -742,15 +775,18 @@ class _Grounder:
         checks: list[tuple[int, _Getter, bool, set[tuple[str, ...]]]] = []
         fluents: list[tuple[dict[tuple[str, ...], int], _Getter, bool]] = []
         fluent_preds: list[str] = []
+        fluent_slots: list[tuple[int, ...]] = []
         for kind, pred, args, positive, rel in lits:
-            get = _getter([slot(t) for t in args])
+            lit_slots = [slot(t) for t in args]
             if kind == 2:
-                fluents.append((self.of_pred(pred), get, positive))
+                fluents.append((self.of_pred(pred), _getter(lit_slots), positive))
                 fluent_preds.append(pred)
+                fluent_slots.append(tuple(lit_slots))
             elif (kind == 0 and positive) or any(is_variable(t) and t not in index for t in args):
-                checks.append((kind, get, positive, rel))
+                checks.append((kind, _getter(lit_slots), positive, rel))
         simple: list[tuple[dict[tuple[str, ...], int], _Getter, bool]] = []
         simple_preds: list[str] = []
+        simple_slots: list[tuple[int, ...]] = []
         complex_effects: list[SimpleEffect] = []
         for eff in act.effects:
             if eff.vars or _parts(eff.condition):
@@ -759,14 +795,12 @@ class _Grounder:
                 lit = eff.literal
                 atom = lit if isinstance(lit, Atom) else lit.arg
                 assert isinstance(atom, Atom)
+                eff_slots = [slot(t) for t in atom.args]
                 simple.append(
-                    (
-                        self.of_pred(atom.predicate),
-                        _getter([slot(t) for t in atom.args]),
-                        isinstance(lit, Atom),
-                    )
+                    (self.of_pred(atom.predicate), _getter(eff_slots), isinstance(lit, Atom))
                 )
                 simple_preds.append(atom.predicate)
+                simple_slots.append(tuple(eff_slots))
         arg_slots = [slot(t) for t in act.args]
         args_of = _getter(arg_slots)
         if act.name.startswith("__"):
@@ -781,9 +815,11 @@ class _Grounder:
             tuple(checks),
             tuple(fluents),
             tuple(fluent_preds),
+            tuple(fluent_slots),
             residual,
             tuple(simple),
             tuple(simple_preds),
+            tuple(simple_slots),
             complex_effects,
             args_of,
             set(range(len(names))) <= set(arg_slots),
@@ -950,7 +986,7 @@ class _Grounder:
                         continue
                     seen.add(key)
                     ops.append(op)
-        ops.sort(key=lambda o: (o.action, o.args))
+        ops.sort(key=operator.attrgetter("action", "args"))
         return ops
 
     def _instantiate_simple(
@@ -975,13 +1011,17 @@ class _Grounder:
         # Columns of fact ids (None for an unreachable atom) with their predicates.
         pos_lits: list[tuple[str, list[Any]]] = []
         neg_lits: list[tuple[str, list[Any]]] = []
-        for (of_pred, get, positive), pred in zip(plan.fluents, plan.fluent_preds):
-            col = list(map(of_pred.get, map(get, exts)))
+        for (of_pred, _, positive), pred, slots in zip(
+            plan.fluents, plan.fluent_preds, plan.fluent_slots
+        ):
+            col = list(map(of_pred.get, _keys(slots, exts)))
             (pos_lits if positive else neg_lits).append((pred, col))
         add_lits: list[tuple[str, list[Any]]] = []
         del_lits: list[tuple[str, list[Any]]] = []
-        for (of_pred, get, is_add), pred in zip(plan.simple, plan.simple_preds):
-            col = list(map(of_pred.get, map(get, exts)))
+        for (of_pred, _, is_add), pred, slots in zip(
+            plan.simple, plan.simple_preds, plan.simple_slots
+        ):
+            col = list(map(of_pred.get, _keys(slots, exts)))
             (add_lits if is_add else del_lits).append((pred, col))
         empty: list[tuple[Any, ...]] = [()] * n
         groups = (pos_lits, neg_lits, add_lits, del_lits)
@@ -1049,7 +1089,9 @@ class _Grounder:
         literals of distinct predicates sort like the predicate names: with the
         columns of each group ordered by predicate, every row is already sorted
         and duplicate-free, and only literals of one predicate in two groups
-        can hold the same fact (those pairs are compared explicitly).
+        can hold the same fact.  Such overlaps are found with the rows' fact
+        masks (an id is in a row exactly when its bit is in the row's mask),
+        and only then are the rows filtered entry by entry.
         """
         pos_l, neg_l, add_l, del_l = (sorted(g, key=lambda lit: lit[0]) for g in groups)
 
@@ -1059,10 +1101,7 @@ class _Grounder:
                     return i
             return -1
 
-        clash = [(i, j) for i, (p, _) in enumerate(pos_l) if (j := partner(p, neg_l)) >= 0]
-        add_vs_pos = [partner(p, pos_l) for p, _ in add_l]
         del_vs = [(partner(p, add_l), partner(p, neg_l)) for p, _ in del_l]
-        add_partners = any(i >= 0 for i in add_vs_pos)
         del_partners = any(a >= 0 or g >= 0 for a, g in del_vs)
         n = len(exts)
         empty: list[tuple[Any, ...]] = [()] * n
@@ -1070,22 +1109,40 @@ class _Grounder:
         def rows(cols: list[tuple[str, list[Any]]]) -> Iterable[tuple[Any, ...]]:
             return zip(*[c for _, c in cols]) if cols else empty
 
-        for args, prow, nrow, arow, drow in zip(
-            args_col, rows(pos_l), rows(neg_l), rows(add_l), rows(del_l)
+        # Per add entry: keep it unless it is the required fact of its predicate.
+        keep_add: list[Iterable[bool]] = []
+        for p, col in add_l:
+            i = partner(p, pos_l)
+            keep_add.append(
+                map(operator.ne, col, pos_l[i][1]) if i >= 0 else itertools.repeat(True)
+            )
+        keep_rows: Iterable[tuple[bool, ...]] = zip(*keep_add) if keep_add else empty
+
+        # The operator masks, column-wise: with fact ids unique per atom, a fact id
+        # is in another group exactly when it equals that group's entry of the same
+        # predicate, so the filtered tuples below have the masks
+        # add = A & ~P and delete = D & ~(A | N) (P, N, A, D: the rows' full masks).
+        for args, prow, nrow, arow, drow, pm, nm, am, dm, keep in zip(
+            args_col,
+            rows(pos_l),
+            rows(neg_l),
+            rows(add_l),
+            rows(del_l),
+            _mask_column(pos_l, n),
+            _mask_column(neg_l, n),
+            _mask_column(add_l, n),
+            _mask_column(del_l, n),
+            keep_rows,
         ):
             if None in prow:
                 continue
-            if clash and any(prow[i] == nrow[j] for i, j in clash):
+            if pm & nm:  # a fact both required and forbidden
                 continue
             if None in arow:
                 raise GroundingError(f"internal error: add effect of {name!r} not reachable")
             # add -= pre (a precondition fact it adds); delete -= add and -= pre_neg.
-            t_add: tuple[int, ...] = (
-                tuple([v for v, i in zip(arow, add_vs_pos) if i < 0 or v != prow[i]])
-                if add_partners
-                else arow
-            )
-            if del_partners:
+            t_add: tuple[int, ...] = tuple(itertools.compress(arow, keep)) if am & pm else arow
+            if del_partners and dm & (am | nm):
                 t_del: tuple[int, ...] = tuple(
                     [
                         v
@@ -1107,7 +1164,11 @@ class _Grounder:
                 if key in seen:
                     continue
                 seen.add(key)
-            ops.append(_new_ground_operator(name, args, prow, t_neg, t_add, t_del, cost))
+            ops.append(
+                _new_ground_operator_masked(
+                    name, args, prow, t_neg, t_add, t_del, cost, pm, nm, am & ~pm, dm & ~(am | nm)
+                )
+            )
 
     def _complex_effect(
         self,
@@ -1303,8 +1364,11 @@ def ground(domain: Domain, problem: Problem) -> GroundTask:
         (goal if v[2] else goal_neg).append(v[1])
     derived_ids = sorted(i for i, a in enumerate(g.facts) if a.predicate in norm.derived)
     derived_ids += sorted(g.layer_of.keys() - set(derived_ids))
+    # g.ids holds the fact ids of g.fact_ids by (predicate, arguments), cheaper to hash.
     init_ids = [
-        g.fact_ids[a] for a in norm.init if a in g.fact_ids and a.predicate not in norm.derived
+        i
+        for a in norm.init
+        if (i := g.ids.get((a.predicate, a.args))) is not None and a.predicate not in norm.derived
     ]
     initial = 0
     for i in itertools.chain(init_ids, initial_extra):

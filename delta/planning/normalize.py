@@ -145,18 +145,22 @@ class NormalTask:
         """Objects (and constants) of any of ``types``, in declaration order."""
         parents = dict(self.type_parents)
         wanted = set(types)
+        is_wanted: dict[str, bool] = {}  # declared type -> it or an ancestor is wanted
         out = []
         for name, otypes in self.objects:
             for t in otypes:
-                seen: set[str] = set()
-                cur: str | None = t
-                hit = False
-                while cur is not None and cur not in seen:
-                    if cur in wanted:
-                        hit = True
-                        break
-                    seen.add(cur)
-                    cur = parents.get(cur, "object" if cur != "object" else None)
+                hit = is_wanted.get(t)
+                if hit is None:
+                    seen: set[str] = set()
+                    cur: str | None = t
+                    hit = False
+                    while cur is not None and cur not in seen:
+                        if cur in wanted:
+                            hit = True
+                            break
+                        seen.add(cur)
+                        cur = parents.get(cur, "object" if cur != "object" else None)
+                    is_wanted[t] = hit
                 if hit:
                     out.append(name)
                     break
@@ -183,11 +187,11 @@ def _flatten_effect(
     elif isinstance(eff, When):
         _flatten_effect(action, eff.effect, vars, (*conds, eff.condition), out, costs)
     elif isinstance(eff, Atom):
-        out.append(SimpleEffect(vars, And(conds), eff))
+        out.append(SimpleEffect(vars, And(conds) if conds else TRUE, eff))
     elif isinstance(eff, Not):
         if not isinstance(eff.arg, Atom):
             raise GroundingError(f"action {action.name!r}: a delete effect must be (not (atom))")
-        out.append(SimpleEffect(vars, And(conds), eff))
+        out.append(SimpleEffect(vars, And(conds) if conds else TRUE, eff))
     elif isinstance(eff, Increase):
         if eff.fluent.name != "total-cost" or eff.fluent.args:
             raise UnsupportedFeatureError(
@@ -222,10 +226,6 @@ def _from_pddl(domain: Domain, problem: Problem) -> NormalTask:
             objects[o.name] = tuple(dict.fromkeys(objects[o.name] + o.types))
         else:
             objects[o.name] = o.types
-    fluent = {p for a in domain.actions for p in _effect_predicates(a.effect)}
-    derived = {ax.predicate for ax in domain.axioms}
-    preds = {p.name for p in domain.predicates} | derived
-    static = frozenset(p for p in preds if p not in fluent and p not in derived)
     actions = []
     uses_costs = domain.uses_action_costs
     for a in domain.actions:
@@ -244,6 +244,17 @@ def _from_pddl(domain: Domain, problem: Problem) -> NormalTask:
                 tuple(costs),
             )
         )
+    # The predicates of the effect literals (what _effect_predicates yields).
+    fluent: set[str] = set()
+    for na in actions:
+        for e in na.effects:
+            lit = e.literal
+            atom = lit if isinstance(lit, Atom) else lit.arg
+            assert isinstance(atom, Atom)
+            fluent.add(atom.predicate)
+    derived = {ax.predicate for ax in domain.axioms}
+    preds = {p.name for p in domain.predicates} | derived
+    static = frozenset(p for p in preds if p not in fluent and p not in derived)
     axioms = tuple(
         NormalAxiom(ax.predicate, ax.params, tuple(p.name for p in ax.params), ax.body)
         for ax in domain.axioms
@@ -271,14 +282,26 @@ def _from_pddl(domain: Domain, problem: Problem) -> NormalTask:
 # Formula helpers
 
 
+def _is_true(f: Formula) -> bool:
+    """True for the empty conjunction (the condition of most effects)."""
+    return isinstance(f, And) and not f.parts
+
+
 def _map_formulas(task: NormalTask, fn: Callable[[Formula], Formula]) -> NormalTask:
-    """Apply ``fn`` to every precondition, effect condition, axiom body and the goal."""
+    """Apply ``fn`` to every precondition, effect condition, axiom body and the goal.
+
+    ``fn`` must map the empty conjunction (true) to itself: effect conditions
+    that are true are kept without calling it.
+    """
     actions = []
     for a in task.actions:
         pre = fn(a.precondition)
         effects = []
         changed = pre is not a.precondition
         for e in a.effects:
+            if _is_true(e.condition):
+                effects.append(e)
+                continue
             c = fn(e.condition)
             if c is not e.condition:
                 e = SimpleEffect(e.vars, c, e.literal)
@@ -294,7 +317,7 @@ def _map_formulas(task: NormalTask, fn: Callable[[Formula], Formula]) -> NormalT
     return replace(task, actions=tuple(actions), axioms=tuple(axioms), goal=fn(task.goal))
 
 
-def _same(new: tuple[Formula, ...], old: tuple[Formula, ...]) -> bool:
+def _same(new: tuple[object, ...], old: tuple[object, ...]) -> bool:
     """True if every element of ``new`` is the very object of ``old`` at its position."""
     for x, y in zip(new, old):  # noqa: SIM110 - a plain loop is faster here
         if x is not y:
@@ -442,8 +465,9 @@ def _static_simplifier(task: NormalTask) -> Callable[[Formula], Formula]:
 
     def go(f: Formula) -> Formula:
         if isinstance(f, Atom):
-            if any(is_variable(a) for a in f.args):
-                return f
+            for a in f.args:
+                if a[:1] == "?":  # is_variable(a), inlined: this runs for every atom
+                    return f
             if f.predicate == "=":
                 return TRUE if f.args[0] == f.args[1] else FALSE
             if f.predicate.startswith(TYPE_PREFIX):
@@ -495,7 +519,7 @@ def simplify_static(task: NormalTask) -> NormalTask:
         effects = []
         changed = pre is not a.precondition
         for e in a.effects:
-            c = go(e.condition)
+            c = e.condition if _is_true(e.condition) else go(e.condition)
             if c is e.condition:
                 effects.append(e)
             elif c != FALSE:
@@ -566,7 +590,7 @@ def standardize_apart(task: NormalTask) -> NormalTask:
         effects = []
         for e in a.effects:
             if not e.vars:
-                c = go(e.condition)
+                c = e.condition if _is_true(e.condition) else go(e.condition)
                 effects.append(e if c is e.condition else SimpleEffect(e.vars, c, e.literal))
                 continue
             vars = tuple(fresh(p) for p in e.vars)
@@ -582,9 +606,12 @@ def standardize_apart(task: NormalTask) -> NormalTask:
                     new_atom if isinstance(lit, Atom) else Not(new_atom),
                 )
             )
-        actions.append(
-            NormalAction(a.name, a.params, a.args, go(a.precondition), tuple(effects), a.costs)
-        )
+        pre = go(a.precondition)
+        effects_t = tuple(effects)
+        if pre is a.precondition and _same(effects_t, a.effects):
+            actions.append(a)  # no quantified variable to rename
+        else:
+            actions.append(NormalAction(a.name, a.params, a.args, pre, effects_t, a.costs))
     axioms = tuple(NormalAxiom(x.predicate, x.params, x.head, go(x.body)) for x in task.axioms)
     return replace(task, actions=tuple(actions), axioms=axioms, goal=go(task.goal))
 
@@ -645,10 +672,23 @@ def split_disjunctions(task: NormalTask) -> NormalTask:
     for a in task.actions:
         effects = []
         for e in a.effects:
+            if _is_true(e.condition):  # one clause, the condition itself
+                effects.append(e)
+                continue
             for extra, parts in _dnf(e.condition, DNF_LIMIT):
                 effects.append(SimpleEffect(e.vars + extra, _and_of(e.condition, parts), e.literal))
         effects_t = tuple(effects)
-        for extra, parts in _dnf(a.precondition, DNF_LIMIT):
+        clauses = _dnf(a.precondition, DNF_LIMIT)
+        if (
+            len(clauses) == 1
+            and not clauses[0][0]
+            and isinstance(a.precondition, And)
+            and clauses[0][1] is a.precondition.parts
+            and _same(effects_t, a.effects)
+        ):
+            actions.append(a)  # one clause, the action itself
+            continue
+        for extra, parts in clauses:
             actions.append(
                 NormalAction(
                     a.name,
@@ -696,6 +736,9 @@ def drop_unused_effect_variables(task: NormalTask) -> NormalTask:
     for a in task.actions:
         effects = []
         for e in a.effects:
+            if not e.vars:  # nothing to drop
+                effects.append(e)
+                continue
             atom = e.literal if isinstance(e.literal, Atom) else e.literal.arg
             assert isinstance(atom, Atom)
             used = set(atom.args) | _free_vars(e.condition)
@@ -719,8 +762,9 @@ def _type_literals(params: Iterable[Parameter]) -> tuple[Formula, ...]:
 
 
 def _with_parts(f: Formula, extra: tuple[Formula, ...]) -> Formula:
-    parts = f.parts if isinstance(f, And) else (f,)
-    return And(extra + parts)
+    if isinstance(f, And):
+        return And(extra + f.parts) if extra else f
+    return And((*extra, f))
 
 
 def add_type_literals(task: NormalTask) -> NormalTask:
@@ -733,6 +777,8 @@ def add_type_literals(task: NormalTask) -> NormalTask:
             _with_parts(a.precondition, _type_literals(a.params)),
             tuple(
                 SimpleEffect(e.vars, _with_parts(e.condition, _type_literals(e.vars)), e.literal)
+                if e.vars or not isinstance(e.condition, And)
+                else e
                 for e in a.effects
             ),
             a.costs,
@@ -797,6 +843,9 @@ def propagate_equality(task: NormalTask) -> NormalTask:
         parts, sub = res
         effects = []
         for e in a.effects:
+            if not sub and _is_true(e.condition):
+                effects.append(e)  # nothing to substitute
+                continue
             c = substitute(e.condition, sub) if sub else e.condition
             assert isinstance(c, And)
             r2 = _propagate(c.parts, frozenset(v.name for v in e.vars))

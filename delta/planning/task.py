@@ -200,7 +200,7 @@ class GroundTask:
     goal_neg_mask: int = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self.fact_ids = {a: i for i, a in enumerate(self.facts)}
+        self.fact_ids = dict(zip(self.facts, range(len(self.facts))))
         self.goal_mask = mask_of(self.goal)
         self.goal_neg_mask = mask_of(self.goal_neg)
 
@@ -296,6 +296,42 @@ def _new_ground_operator(
     Private to the grounder, which builds thousands of operators; the result
     equals the one of the constructor, masks included.
     """
+    a = mask_of(add)
+    # As in GroundOperator.__post_init__: an atom both added and deleted ends up true.
+    return _new_ground_operator_masked(
+        action,
+        args,
+        pre,
+        pre_neg,
+        add,
+        delete,
+        cost,
+        mask_of(pre),
+        mask_of(pre_neg),
+        a,
+        mask_of(delete) & ~a,
+    )
+
+
+def _new_ground_operator_masked(
+    action: str,
+    args: tuple[str, ...],
+    pre: tuple[int, ...],
+    pre_neg: tuple[int, ...],
+    add: tuple[int, ...],
+    delete: tuple[int, ...],
+    cost: int,
+    pre_mask: int,
+    pre_neg_mask: int,
+    add_mask: int,
+    del_mask: int,
+) -> GroundOperator:
+    """:func:`_new_ground_operator` with the masks already known.
+
+    The caller guarantees ``pre_mask == mask_of(pre)``, ``pre_neg_mask ==
+    mask_of(pre_neg)``, ``add_mask == mask_of(add)`` and ``del_mask ==
+    mask_of(delete) & ~add_mask`` (what :class:`GroundOperator` computes).
+    """
     op: GroundOperator = _new_object(GroundOperator)
     _SET_ACTION(op, action)
     _SET_ARGS(op, args)
@@ -305,10 +341,8 @@ def _new_ground_operator(
     _SET_DELETE(op, delete)
     _SET_COST(op, cost)
     _SET_COND_EFFECTS(op, ())
-    _SET_PRE_MASK(op, mask_of(pre))
-    _SET_PRE_NEG_MASK(op, mask_of(pre_neg))
-    a = mask_of(add)
-    _SET_ADD_MASK(op, a)
-    # As in GroundOperator.__post_init__: an atom both added and deleted ends up true.
-    _SET_DEL_MASK(op, mask_of(delete) & ~a)
+    _SET_PRE_MASK(op, pre_mask)
+    _SET_PRE_NEG_MASK(op, pre_neg_mask)
+    _SET_ADD_MASK(op, add_mask)
+    _SET_DEL_MASK(op, del_mask)
     return op
