@@ -310,7 +310,7 @@ def report(rows: list[Row]) -> dict[str, object]:
         e2e_fd_chain: list[float] = []
         lj_excess: list[float] = []
         mismatches: list[str] = []
-        sums = {"ours": 0.0, "fd": 0.0, "pp": 0.0}
+        sums = {"ours": 0.0, "fd": 0.0}  # over the tasks both solve
         for r in srows:
             o, f, p = r.runs.get("ours"), r.runs.get("fd"), r.runs.get("pp")
             cost = o.cost if o and o.cost is not None else (f.cost if f else None)
@@ -378,7 +378,7 @@ def report(rows: list[Row]) -> dict[str, object]:
             "tasks_under_30x_pyperplan": sum(x < 30 for x in pp_ratios),
             "pyperplan_timer": (
                 "perf_counter"
-                if all(r.runs["pp"].precise for r in srows if "pp" in r.runs)
+                if all(r.runs["pp"].precise for r in srows if _solved(r.runs.get("pp")))
                 else "log stamps (ms)"
             ),
             "search_ratio_vs_fd_gmean": gmean(fd_ratios),

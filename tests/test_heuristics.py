@@ -924,3 +924,64 @@ def test_precondition_order_follows_the_causal_graph(t: GroundTask) -> None:
             fa = [f for f in range(n) if pred[f] == a]
             fb = [f for f in range(n) if pred[f] == b]
             assert max(keys[f] for f in fa) < min(keys[f] for f in fb)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.booleans(),
+    st.lists(
+        st.one_of(
+            st.tuples(st.just("push"), st.integers(0, 12), st.integers(0, 50)),
+            st.tuples(st.just("step"), st.integers(0, 4), st.integers(0, 3)),
+            st.tuples(st.just("clear"), st.just(0), st.just(0)),
+        ),
+        max_size=60,
+    ),
+)
+def test_bucket_queue_pops_like_a_dict_of_stacks(
+    dense: bool, ops: list[tuple[str, int, int]]
+) -> None:
+    """LM-cut's h^max queue (dense scan or sparse heap) against a dict of Python lists
+    used as stacks, under the explorations' contract: ``next_key`` gives the smallest
+    non-empty key, the caller takes from that bucket (pushing at or above its key)
+    until it is empty, or stops and clears the queue."""
+    from delta.planning.heuristics.lmcut import _BucketQueue
+
+    q = _BucketQueue(20 if dense else 1 << 20)
+    assert q._dense == dense
+    ref: dict[int, list[int]] = {}
+    current = 0  # pushes must not go below the key being processed
+    for kind, a, b in ops:
+        if kind == "push":
+            key = min(current + a, 20)  # keys stay within the bound
+            q.push(key, b)
+            ref.setdefault(key, []).append(b)
+        elif kind == "clear":
+            q.clear()
+            ref.clear()
+            current = 0
+        else:  # take up to ``a`` facts from the next bucket, pushing ``b`` into it
+            live = [k for k, v in ref.items() if v]
+            assert q.next_key() == bool(live)
+            if not live:
+                continue
+            current = min(live)
+            assert q.key == current
+            for i in range(a):
+                if i < b:
+                    q.push(current, 100 + i)
+                    ref[current].append(100 + i)
+                assert q.pop(current) == (ref[current].pop() if ref[current] else -1)
+            if ref[current]:  # stopped early: the explorations clear the queue then
+                q.clear()
+                ref.clear()
+                current = 0
+            else:
+                assert q.pop(current) == -1
+    drained = []
+    expected = [(k, f) for k in sorted(ref) for f in reversed(ref[k])]
+    while q.next_key():
+        k = q.key
+        while (f := q.pop(k)) >= 0:
+            drained.append((k, f))
+    assert drained == expected

@@ -184,14 +184,30 @@ class _BucketQueue:
     """h^max's priority queue: LIFO buckets of facts, taken in increasing key order.
 
     Entries live in two native-int vectors (the fact, and the entry below it
-    in the same bucket); each bucket is a stack whose top is ``heads[key]``
-    (a dense vector when every key is below :data:`_DENSE_KEYS`, else a
-    dict).  A heap holds the keys of the buckets that became non-empty (a
-    key can be in it twice; empty ones are skipped).  The pop order is that
-    of a dict of Python lists used as stacks, so the tie-breaking is too.
+    in the same bucket); each bucket is a stack whose top is ``heads[key]``.
+    When every key is below :data:`_DENSE_KEYS` the heads are a dense vector
+    and the next key is found by scanning upwards from the current one: both
+    h^max explorations only push keys at or above the key being processed
+    (costs are non-negative), so a key below it can only be pushed before
+    the first :meth:`next_key` after a :meth:`clear`, which the scan start
+    accounts for.  Otherwise the heads are a dict and a heap holds the keys
+    of the buckets that became non-empty (a key can be in it twice; empty
+    ones are skipped).  The pop order is that of a dict of Python lists used
+    as stacks, so the tie-breaking is too.
     """
 
-    __slots__ = ("_dense", "_facts", "_heads", "_keys", "_links", "_size", "_sparse", "key")
+    __slots__ = (
+        "_dense",
+        "_facts",
+        "_heads",
+        "_keys",
+        "_links",
+        "_low",
+        "_size",
+        "_sparse",
+        "_top",
+        "key",
+    )
 
     def __init__(self, bound: int) -> None:
         self._dense = bound < _DENSE_KEYS
@@ -202,6 +218,9 @@ class _BucketQueue:
         self._links = vec[i64]()
         self._size: i64 = 0
         self._keys: list[int] = []
+        # dense mode: no bucket below _low or above _top is non-empty
+        self._low: i64 = 1 << 62
+        self._top: i64 = -1
         self.key: i64 = 0
         """The current key (set by :meth:`next_key`)."""
 
@@ -211,11 +230,15 @@ class _BucketQueue:
         if self._dense:
             h = self._heads[key]
             self._heads[key] = self._size
+            if key < self._low:
+                self._low = key
+            if key > self._top:
+                self._top = key
         else:
             h = self._sparse.get(key, -1)
             self._sparse[key] = self._size
-        if h < 0:
-            heappush(self._keys, key)
+            if h < 0:
+                heappush(self._keys, key)
         idx = self._size
         if idx < len(self._facts):
             self._facts[idx] = fact
@@ -243,13 +266,21 @@ class _BucketQueue:
     def next_key(self) -> bool:
         """Set :attr:`key` to the smallest key with a non-empty bucket; False if none."""
         k: i64
-        while self._keys:
-            k = heappop(self._keys)
-            if self._dense:
-                if self._heads[k] >= 0:
+        if self._dense:
+            k = self._low
+            top = self._top
+            heads = self._heads
+            while k <= top:
+                if heads[k] >= 0:
+                    self._low = k
                     self.key = k
                     return True
-            elif self._sparse.get(k, -1) >= 0:
+                k += 1
+            self._low = k
+            return False
+        while self._keys:
+            k = heappop(self._keys)
+            if self._sparse.get(k, -1) >= 0:
                 self.key = k
                 return True
         return False
@@ -258,14 +289,17 @@ class _BucketQueue:
         """Empty every bucket."""
         k: i64
         if self._dense:
-            # the buckets still queued, and the current one (a caller may
-            # stop before emptying it)
-            for k in self._keys:
+            # the buckets that may be non-empty (a caller may stop before
+            # emptying the current one)
+            k = self._low
+            while k <= self._top:
                 self._heads[k] = -1
-            self._heads[self.key] = -1
+                k += 1
+            self._low = 1 << 62
+            self._top = -1
         else:
             self._sparse.clear()
-        self._keys.clear()
+            self._keys.clear()
         self._size = 0
 
 
