@@ -14,7 +14,9 @@ FD), the end-to-end ratios (our parse + ground + search in-process, with the
 grounding caches emptied first, against the whole peer process; for the DELTA
 sub-problems also in chain order, reusing what the previous sub-problems
 left) and the expanded nodes (ours, ours until the last f-jump, FD's, FD's
-until the last jump), then totals and the targets.
+until the last jump), then totals and the targets.  Garbage is collected
+before each of our runs, so a collection owed to earlier work in this
+process is not charged to the run (collections the run causes are).
 
 Peers come from ``bash ../shared/tools/install-peers .peers`` (run from the
 repository root).  Usage::
@@ -26,6 +28,7 @@ repository root).  Usage::
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import re
@@ -86,6 +89,9 @@ def run_ours(domain: Path, problem: Path, timeout: float, *, cold: bool = True) 
 
     if cold:
         clear_cache()
+    # A collection owed to earlier work (peer runs, previous rows) is not
+    # charged to this run; collections the run itself causes still are.
+    gc.collect()
     t0 = time.perf_counter()
     try:
         res = NativePlanner("astar", "lmcut").solve(domain, problem, time_limit=timeout)
