@@ -6,6 +6,9 @@ change.  See ``docs/index.md``.
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 # First: decides whether the planner's compiled modules or their sources load.
 from delta import _native as _native
 from delta import errors
@@ -22,6 +25,9 @@ from delta.errors import (
 )
 from delta.pddl.model import Domain, Problem
 
+if TYPE_CHECKING:
+    from delta.pipeline import Pipeline, PipelineResult
+
 __version__ = "0.1.0.dev0"
 
 __all__ = [
@@ -32,6 +38,8 @@ __all__ = [
     "LLMServiceError",
     "PDDLSemanticError",
     "PDDLSyntaxError",
+    "Pipeline",
+    "PipelineResult",
     "PlanningError",
     "Problem",
     "SceneGraphError",
@@ -39,3 +47,17 @@ __all__ = [
     "__version__",
     "errors",
 ]
+
+# Names loaded on first use: the pipeline pulls in the stages, prompts and
+# scene-graph code, which ``import delta`` (the CLI, the planner) does not need.
+_LAZY = {"Pipeline": "delta.pipeline", "PipelineResult": "delta.pipeline"}
+
+
+def __getattr__(name: str) -> Any:
+    """``delta.Pipeline`` and ``delta.PipelineResult``, imported when first used."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'delta' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value

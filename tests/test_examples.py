@@ -38,3 +38,41 @@ def test_example_runs(script: str, pattern: str) -> None:
 
 def test_every_example_is_tested() -> None:
     assert {p.name for p in (ROOT / "examples").glob("*.py")} == {e[0] for e in EXAMPLES}
+
+
+def test_readme_python_example_runs_offline() -> None:
+    """The README's "Using it from Python" block, up to the part that needs an LLM,
+    runs as written in a fresh interpreter (``from delta import Pipeline`` included)."""
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"## Using it from Python\n+```python\n(.*?)```", text, re.S)
+    assert block is not None
+    code = block.group(1).split("# With an LLM")[0]
+    assert "from delta import Pipeline" in code and "Pipeline.offline()" in code
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+        env=env,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.rstrip().endswith("True"), proc.stdout  # result.valid
+
+
+def test_import_delta_leaves_the_pipeline_unloaded() -> None:
+    """``delta.Pipeline`` is loaded on first use, so ``import delta`` stays light."""
+    code = (
+        "import sys, delta; assert 'delta.pipeline' not in sys.modules; "
+        "import delta.pipeline as p; assert delta.Pipeline is p.Pipeline; "
+        "assert delta.PipelineResult is p.PipelineResult; "
+        "\n"
+        "try:\n    delta.NoSuchName\nexcept AttributeError as e:\n    print(e)"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=False
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "has no attribute 'NoSuchName'" in proc.stdout

@@ -36,6 +36,7 @@ from librt.vecs import vec
 from mypy_extensions import i64
 
 from delta._native import checkpoint
+from delta.planning.heuristics._relaxed import _transpose
 from delta.planning.plan import Plan, PlanStep
 from delta.planning.task import GroundAxiom, GroundOperator, GroundTask
 
@@ -338,35 +339,13 @@ def _necessary(task: GroundTask) -> tuple[int, list[int]]:
     f: i64
     i: i64
     # touching: fact -> the operators that add or delete it (rows of a CSR).
-    start = vec[i64]([0] * (n + 1))
+    changed: list[tuple[int, ...]] = []
     for op in ops:
-        for f in op.add:
-            start[f + 1] += 1
-        for f in op.delete:
-            start[f + 1] += 1
+        row: tuple[int, ...] = op.add + op.delete
         for ce in op.cond_effects:
-            for f in ce.add:
-                start[f + 1] += 1
-            for f in ce.delete:
-                start[f + 1] += 1
-    for f in range(n):
-        start[f + 1] += start[f]
-    fill = start[:]
-    touching = vec[i64]([0] * start[n])
-    for i, op in enumerate(ops):
-        for f in op.add:
-            touching[fill[f]] = i
-            fill[f] += 1
-        for f in op.delete:
-            touching[fill[f]] = i
-            fill[f] += 1
-        for ce in op.cond_effects:
-            for f in ce.add:
-                touching[fill[f]] = i
-                fill[f] += 1
-            for f in ce.delete:
-                touching[fill[f]] = i
-                fill[f] += 1
+            row = row + ce.add + ce.delete
+        changed.append(row)
+    start, touching = _transpose(changed, n)
     bodies: dict[int, list[tuple[int, ...]]] = {}  # derived fact -> axiom bodies
     for ax in task.axioms:
         bodies.setdefault(ax.head, []).append((*ax.body, *ax.body_neg))

@@ -304,15 +304,24 @@ class RelaxedTask:
             return [n + f for f in fs if f in negated]
 
         # Precondition rows are sorted by these keys (only LM-cut's
-        # tie-breaking depends on the order; see _precondition_keys).
+        # tie-breaking depends on the order; see _precondition_keys), through
+        # dense ranks so that a row sorts as plain ints.
         order_key = _precondition_keys(task)
+        by_rank = sorted(range(len(order_key)), key=order_key.__getitem__)
+        rank_of = vec[i64]([0] * len(order_key))
+        fact_of = vec[i64]([0] * len(order_key))
+        for r, x in enumerate(by_rank):
+            rank_of[x] = r
+            fact_of[r] = x
 
         def row(pre: list[int]) -> tuple[int, ...]:
             if not pre:
                 return (top,)
-            if len(pre) > 1:
-                pre.sort(key=order_key.__getitem__)
-            return tuple(pre)
+            if len(pre) == 1:
+                return (pre[0],)
+            ranks = [rank_of[x] for x in pre]
+            ranks.sort()
+            return tuple([fact_of[r] for r in ranks])
 
         pres: list[tuple[int, ...]] = []
         effs: list[tuple[int, ...]] = []
