@@ -19,18 +19,23 @@ EXAMPLES = [
 ]
 
 
-@pytest.mark.parametrize(("script", "pattern"), EXAMPLES, ids=[e[0] for e in EXAMPLES])
-def test_example_runs(script: str, pattern: str) -> None:
+def _run_offline(args: list[str], timeout: float) -> subprocess.CompletedProcess[str]:
+    """``python ARGS`` from the repository root with no API key in the environment."""
     env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / script)],
+    return subprocess.run(
+        [sys.executable, *args],
         capture_output=True,
         text=True,
-        timeout=60,
+        timeout=timeout,
         cwd=ROOT,
         env=env,
         check=False,
     )
+
+
+@pytest.mark.parametrize(("script", "pattern"), EXAMPLES, ids=[e[0] for e in EXAMPLES])
+def test_example_runs(script: str, pattern: str) -> None:
+    proc = _run_offline([str(ROOT / "examples" / script)], 60)
     assert proc.returncode == 0, proc.stderr
 
     assert re.search(pattern, proc.stdout), proc.stdout
@@ -48,16 +53,7 @@ def test_readme_python_example_runs_offline() -> None:
     assert block is not None
     code = block.group(1).split("# With an LLM")[0]
     assert "from delta import Pipeline" in code and "Pipeline.offline()" in code
-    env = {k: v for k, v in os.environ.items() if not k.endswith("_API_KEY")}
-    proc = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=ROOT,
-        env=env,
-        check=False,
-    )
+    proc = _run_offline(["-c", code], 120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.rstrip().endswith("True"), proc.stdout  # result.valid
 
