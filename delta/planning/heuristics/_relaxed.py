@@ -288,7 +288,7 @@ class RelaxedTask:
                 isneg[f] = 1
         for f in task.derived:
             isneg[f] = 0
-        negated: set[int] = {g for g in range(n) if isneg[g]}
+        negated = [g for g in range(n) if isneg[g]]
         comp_mask = 0
         for g in negated:  # a Python int: a native shift would overflow
             comp_mask |= 1 << g
@@ -301,27 +301,18 @@ class RelaxedTask:
         nrf: i64 = top + 2
 
         def comp(fs: tuple[int, ...] | list[int] | set[int]) -> list[int]:
-            return [n + f for f in fs if f in negated]
+            return [n + f for f in fs if isneg[f]]
 
         # Precondition rows are sorted by these keys (only LM-cut's
-        # tie-breaking depends on the order; see _precondition_keys), through
-        # dense ranks so that a row sorts as plain ints.
+        # tie-breaking depends on the order; see _precondition_keys).
         order_key = _precondition_keys(task)
-        by_rank = sorted(range(len(order_key)), key=order_key.__getitem__)
-        rank_of = vec[i64]([0] * len(order_key))
-        fact_of = vec[i64]([0] * len(order_key))
-        for r, x in enumerate(by_rank):
-            rank_of[x] = r
-            fact_of[r] = x
 
         def row(pre: list[int]) -> tuple[int, ...]:
             if not pre:
                 return (top,)
-            if len(pre) == 1:
-                return (pre[0],)
-            ranks = [rank_of[x] for x in pre]
-            ranks.sort()
-            return tuple([fact_of[r] for r in ranks])
+            if len(pre) > 1:
+                pre.sort(key=order_key.__getitem__)
+            return tuple(pre)
 
         pres: list[tuple[int, ...]] = []
         effs: list[tuple[int, ...]] = []

@@ -169,14 +169,21 @@ def _relink(
         tail[old] = q
     else:
         prv[n] = q
-    t = tail[new]
+    nxt[o] = -1
+    _link_last(o, new, head, tail, nxt, prv)
+
+
+def _link_last(
+    o: i64, f: i64, head: vec[i64], tail: vec[i64], nxt: vec[i64], prv: vec[i64]
+) -> None:
+    """Append operator ``o`` (whose ``nxt`` is already -1) to supporter ``f``'s linked list."""
+    t = tail[f]
     if t < 0:
-        head[new] = o
+        head[f] = o
     else:
         nxt[t] = o
     prv[o] = t
-    nxt[o] = -1
-    tail[new] = o
+    tail[f] = o
 
 
 @final
@@ -383,7 +390,6 @@ class LMCutHeuristic:
         m: i64
         hg: i64
         sc: i64
-        t: i64
         nexto: i64
         stamp: i64
         query: i64
@@ -444,13 +450,7 @@ class LMCutHeuristic:
                         continue
                     sup[o] = f
                     supc[o] = c
-                    t = tail[f]
-                    if t < 0:
-                        head[f] = o
-                    else:
-                        nxt[t] = o
-                    prv[o] = t
-                    tail[f] = o
+                    _link_last(o, f, head, tail, nxt, prv)  # nxt starts all -1
                     nc = c + cost[o]
                     for j in range(eff_start[o], eff_start[o + 1]):
                         e = eff_ids[j]
