@@ -463,6 +463,11 @@ def test_signal_handlers_interrupt_a_long_search() -> None:
         pass
 
     def handler(signum: int, frame: object) -> None:
+        # Python drops an exception raised while it runs a weakref or GC
+        # callback (it only prints it), which a collection during the search
+        # can trigger; firing again shortly keeps the test from depending on
+        # where the first signal lands.
+        signal.setitimer(signal.ITIMER_REAL, 0.05)
         raise Stop
 
     task = _counter_task(40)
@@ -472,6 +477,7 @@ def test_signal_handlers_interrupt_a_long_search() -> None:
         signal.setitimer(signal.ITIMER_REAL, 0.2)
         with pytest.raises(Stop):
             astar(task, time_limit=30)
+        signal.setitimer(signal.ITIMER_REAL, 0)
         with pytest.raises(Stop):
             signal.setitimer(signal.ITIMER_REAL, 0.2)
             gbfs(task, lambda s: 0, time_limit=30)
