@@ -872,7 +872,7 @@ def test_search_transition_is_the_task_successor(t: GroundTask, states: list[int
     """The searches' compiled transition (conditional effects, axioms) is ``successor``."""
     from delta.planning.search import _flat
 
-    _app, _costs, keeps, adds, init, _rel, transition = _flat(t, True)
+    _app, _costs, keeps, adds, init, _rel, transition, _close = _flat(t, True)
     assert init == t.close(t.initial)
     for s in states:
         s = t.close(s)
@@ -985,3 +985,55 @@ def test_bucket_queue_pops_like_a_dict_of_stacks(
         while (f := q.pop(k)) >= 0:
             drained.append((k, f))
     assert drained == expected
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**700), st.integers(0, 700))
+def test_state_facts_lists_the_set_bits(state: int, shift: int) -> None:
+    from delta.planning.heuristics._relaxed import state_facts
+
+    for s in (state, state >> shift, 1 << shift, (1 << shift) - 1):
+        assert state_facts(s) == [i for i in range(s.bit_length()) if s >> i & 1]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.integers(0, 40), unique=True, max_size=20), st.randoms(use_true_random=False))
+def test_rows_sort_by_their_keys(items: list[int], rng: object) -> None:
+    from librt.vecs import vec
+    from mypy_extensions import i64
+
+    from delta.planning.heuristics._relaxed import _sort_by_key
+
+    keys = list(range(41))
+    rng.shuffle(keys)  # type: ignore[attr-defined]
+    row = list(items)
+    _sort_by_key(row, vec[i64](keys))
+    assert row == sorted(items, key=keys.__getitem__)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(random_tasks())
+def test_astar_closes_axioms_when_a_state_is_popped(t: GroundTask) -> None:
+    """With axioms, A* evaluates them when a state is popped, not when it is
+    generated, and tells states apart on their non-derived facts: the search is
+    the one that closes every generated state (forced here by an identity
+    ``canonical``, which closes at generation)."""
+    from delta.planning.search import astar
+
+    h = LMCutHeuristic(t)
+    popped = astar(t, h)
+    generated = astar(t, h, canonical=lambda k: k)
+    assert popped.status is generated.status
+    assert (popped.cost, popped.expanded, popped.generated, popped.evaluated) == (
+        generated.cost,
+        generated.expanded,
+        generated.generated,
+        generated.evaluated,
+    )
+    assert popped.operators == generated.operators
+    if popped.solved:
+        s = t.close(t.initial)
+        for o in popped.operators or ():
+            assert o.applicable(s)
+            s = t.successor(s, o)
+        assert t.is_goal(s)

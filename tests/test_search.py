@@ -552,3 +552,86 @@ def test_lazy_evaluation_skips_children_never_reached() -> None:
     assert lazy.expanded == eager.expanded == n + 1
     assert eager.evaluated == 1 + n + 5
     assert lazy.evaluated == 1 + n
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.one_of(st.just(None), st.integers(0, 3)), max_size=3000))
+def test_open_list_bucket_is_fifo_across_compaction(script: list[int | None]) -> None:
+    """A bucket pops in arrival order, also after its consumed front is dropped
+    (None pops when not empty; n pushes n + 1 entries)."""
+    from collections import deque
+
+    from delta.planning.search import _Fifo
+
+    bucket = _Fifo((0, 0, 0))
+    ref: deque[tuple[int, int, int]] = deque([(0, 0, 0)])
+    counter = 0
+    for step in [*script, *([None] * 3000)]:
+        if step is None:
+            if ref:
+                assert not bucket.empty()
+                assert bucket.pop() == ref.popleft()
+            assert bucket.empty() == (not ref)
+        else:
+            for _ in range(step + 1):
+                counter += 1
+                bucket.items.append((counter, counter, counter))
+                ref.append((counter, counter, counter))
+            assert not bucket.empty()
+        # memory: the consumed front never exceeds the live entries (beyond 1024)
+        assert bucket.head < 1024 or 2 * bucket.head < len(bucket.items)
+
+
+def test_lmcut_is_called_like_any_heuristic() -> None:
+    """A* calls LM-cut directly (a native call); the search is the same as through
+    a plain callable wrapping it."""
+    from delta.planning.heuristics import LMCutHeuristic
+
+    rng = random.Random(7)
+    for _ in range(30):
+        n = 7
+        ops = [
+            op(
+                f"o{i}",
+                rng.sample(range(n), rng.randint(0, 2)),
+                rng.sample(range(n), rng.randint(1, 2)),
+                rng.sample(range(n), rng.randint(0, 2)),
+                cost=rng.randint(0, 3),
+            )
+            for i in range(12)
+        ]
+        task = make_task(n, [0], [n - 1], ops)
+        h = LMCutHeuristic(task)
+        direct = astar(task, h)
+        wrapped = astar(task, lambda s, h=h: h(s))
+        assert direct.status is wrapped.status
+        assert (direct.cost, direct.expanded, direct.generated, direct.evaluated) == (
+            wrapped.cost,
+            wrapped.expanded,
+            wrapped.generated,
+            wrapped.evaluated,
+        )
+        assert direct.operators == wrapped.operators
+        assert direct.initial_h == wrapped.initial_h == h(task.initial)
+
+
+def test_hand_built_tasks_may_use_lists() -> None:
+    """Sequence fields given as lists become tuples (the compiled modules read tuples)."""
+    o = GroundOperator("a", ["x"], [0], [], [1], [0])  # type: ignore[arg-type]
+    ce = GroundConditionalEffect([1], [], [2], [])  # type: ignore[arg-type]
+    o2 = GroundOperator("b", [], [1], [], [], [], 1, [ce])  # type: ignore[arg-type]
+    ax = GroundAxiom(3, [2], [])  # type: ignore[arg-type]
+    task = GroundTask(
+        "t", "d", [Atom("p"), Atom("q"), Atom("r"), Atom("s")], 1, [3], [], [o, o2], [ax], [3]  # type: ignore[arg-type]
+    )
+    for obj, names in [
+        (o, ("args", "pre", "pre_neg", "add", "delete", "cond_effects")),
+        (ce, ("cond", "cond_neg", "add", "delete")),
+        (ax, ("body", "body_neg")),
+        (task, ("facts", "goal", "goal_neg", "operators", "axioms", "derived")),
+    ]:
+        for name in names:
+            assert type(getattr(obj, name)) is tuple, name
+    assert o.pre_mask == 1 and o.add_mask == 2 and o2.cond_effects[0].add_mask == 4
+    res = astar(task, None)
+    assert res.solved and [x.action for x in res.operators or ()] == ["a", "b"]

@@ -28,17 +28,18 @@ import enum
 import heapq
 import math
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import final
 
 from librt.vecs import vec
 from mypy_extensions import i64
 
 from delta._native import checkpoint
-from delta.planning.heuristics._relaxed import _transpose
+from delta.planning.heuristics._relaxed import _csr, _transpose
+from delta.planning.heuristics.lmcut import LMCutHeuristic
 from delta.planning.plan import Plan, PlanStep
-from delta.planning.task import GroundAxiom, GroundOperator, GroundTask
+from delta.planning.task import GroundAxiom, GroundConditionalEffect, GroundOperator, GroundTask
 
 __all__ = [
     "AxiomEvaluator",
@@ -137,23 +138,28 @@ class SuccessorGenerator:
         self.operators: tuple[GroundOperator, ...] = tuple(operators)
         ops = self.operators
         # ``only``: the indices of the operators to file (default: all of them).
-        chosen: Sequence[int] = range(len(ops)) if only is None else sorted(set(only))
+        chosen: list[int] = list(range(len(ops))) if only is None else sorted(set(only))
         f: i64
         width: i64 = 0
+        # The preconditions, read once into typed locals (compiled, a loop
+        # over a known tuple indexes it instead of iterating an object).
+        pres: list[tuple[int, ...]] = []
         for i in chosen:
-            for f in ops[i].pre:
+            pre: tuple[int, ...] = ops[i].pre
+            pres.append(pre)
+            for f in pre:
                 if f >= width:
                     width = f + 1
         count = vec[i64]([0] * width)
-        for i in chosen:
-            for f in ops[i].pre:
+        for pre in pres:
+            for f in pre:
                 count[f] += 1
         buckets: list[list[tuple[int, int, int]] | None] = [None] * width
         always: list[tuple[int, int, int]] = []
-        for i in chosen:
+        for j, i in enumerate(chosen):
             op = ops[i]
             entry = (op.pre_mask, op.pre_neg_mask, i)
-            pre: tuple[int, ...] = op.pre
+            pre = pres[j]
             if pre:
                 # the rarest precondition fact, the smallest id among equals
                 key: i64 = pre[0]
@@ -248,76 +254,172 @@ class AxiomEvaluator:
     Layer by layer (strata), a rule's body is split into the facts fixed when
     the layer starts (non-derived facts and those derived in lower layers) and
     the facts derived in the same layer (all false when the layer starts).
-    One pass over bitmasks finds the rules whose fixed part holds; among those,
+    One pass over the rules finds those whose fixed part holds; among those,
     a counter of missing same-layer facts per rule is decremented as facts are
     derived (semi-naive propagation), so each layer costs time linear in its
-    rules.
+    rules.  The state is unpacked once into a flag per fact and the rules are
+    flat native-int rows, so a rule costs a few indexed reads however wide
+    the state (psr-large: 1,822 rules over 1,278 facts).
     """
 
-    __slots__ = ("_clear", "_layers")
+    __slots__ = (
+        "_body_ids",
+        "_body_start",
+        "_clear",
+        "_head",
+        "_layer_end",
+        "_miss",
+        "_n_inner",
+        "_nbytes",
+        "_neg_ids",
+        "_neg_start",
+        "_stamp",
+        "_watch_ids",
+        "_watch_start",
+        "_width",
+        "_zeros",
+    )
 
     def __init__(self, task: GroundTask) -> None:
+        n: i64 = task.num_facts
         derived = 0
-        for f in task.derived:
+        ids: tuple[int, ...] = task.derived
+        for f in ids:
             derived |= 1 << f
-        for ax in task.axioms:
+        axioms: tuple[GroundAxiom, ...] = task.axioms
+        for ax in axioms:
             derived |= 1 << ax.head
         self._clear = ~derived
         by_layer: dict[int, list[GroundAxiom]] = {}
-        for ax in task.axioms:
+        for ax in axioms:
             by_layer.setdefault(ax.layer, []).append(ax)
-        layers: list[tuple[tuple[tuple[int, int, int, int], ...], dict[int, tuple[int, ...]]]] = []
+        # Rules in layer order; rule r's fixed body is body_ids[body_start[r]:
+        # body_start[r + 1]], its negative body likewise, n_inner[r] its
+        # distinct same-layer body facts; watch row f lists the rules with f
+        # as a same-layer body fact.
+        bodies: list[tuple[int, ...]] = []
+        negs: list[tuple[int, ...]] = []
+        heads: list[int] = []
+        n_inner: list[int] = []
+        watch_rows: list[list[int]] = [[] for _ in range(n)]
+        layer_end: list[int] = []
         for layer in sorted(by_layer):
-            axioms = by_layer[layer]
-            heads = {ax.head for ax in axioms}
-            rules = []
-            watch: dict[int, list[int]] = {}
-            for ri, ax in enumerate(axioms):
-                fixed = 0
-                inner = set()
-                for f in ax.body:
-                    if f in heads:
+            layer_axioms = by_layer[layer]
+            layer_heads = {ax.head for ax in layer_axioms}
+            for ax in layer_axioms:
+                r = len(heads)
+                fixed: list[int] = []
+                inner: set[int] = set()
+                body: tuple[int, ...] = ax.body
+                for f in body:
+                    if f in layer_heads:
                         inner.add(f)
                     else:
-                        fixed |= 1 << f
-                neg = 0
-                for f in ax.body_neg:
-                    neg |= 1 << f
-                for f in inner:
-                    watch.setdefault(f, []).append(ri)
-                rules.append((fixed, neg, len(inner), ax.head))
-            layers.append((tuple(rules), {f: tuple(v) for f, v in watch.items()}))
-        self._layers = layers
+                        fixed.append(f)
+                for f in sorted(inner):
+                    watch_rows[f].append(r)
+                bodies.append(tuple(fixed))
+                negs.append(tuple(ax.body_neg))
+                heads.append(ax.head)
+                n_inner.append(len(inner))
+            layer_end.append(len(heads))
+        self._body_start, self._body_ids = _csr(bodies)
+        self._neg_start, self._neg_ids = _csr(negs)
+        self._watch_start, self._watch_ids = _csr([tuple(w) for w in watch_rows])
+        self._head = vec[i64](heads)
+        self._n_inner = vec[i64](n_inner)
+        self._layer_end = vec[i64](layer_end)
+        self._nbytes: i64 = (n + 7) >> 3
+        # Bits at or above the task's facts (none in a real state) are left
+        # as they are.
+        nbits: int = 8 * ((task.num_facts + 7) >> 3)
+        self._width: int = (1 << nbits) - 1
+        self._zeros = vec[i64]([0] * (8 * self._nbytes))
+        # miss[r]: same-layer facts rule r still waits for, valid when
+        # stamp[r] is the current call's stamp.
+        self._miss = vec[i64]([0] * len(heads))
+        self._stamp = vec[i64]([0] * (len(heads) + 1))
 
     def __call__(self, state: int) -> int:
         """``state`` with its derived facts recomputed from the non-derived ones."""
+        i: i64
+        b: i64
+        f: i64
+        r: i64
+        k: i64
+        h: i64
+        c: i64
         s = state & self._clear
-        for rules, watch in self._layers:
-            start = s
-            missing: dict[int, int] = {}
-            queue: list[int] = []
-            for ri, (fixed, neg, n_inner, head) in enumerate(rules):
-                if (start & fixed) == fixed and not start & neg:
-                    if n_inner:
-                        missing[ri] = n_inner
-                    elif not s >> head & 1:
-                        s |= 1 << head
-                        queue.append(head)
+        nbytes = self._nbytes
+        val = self._zeros[:]
+        raw = (s & self._width).to_bytes(nbytes, "little")
+        for i in range(nbytes):
+            b = raw[i]
+            f = i << 3
+            while b:
+                if b & 1:
+                    val[f] = 1
+                b >>= 1
+                f += 1
+        body_start = self._body_start
+        body_ids = self._body_ids
+        neg_start = self._neg_start
+        neg_ids = self._neg_ids
+        watch_start = self._watch_start
+        watch_ids = self._watch_ids
+        head = self._head
+        n_inner = self._n_inner
+        miss = self._miss
+        stamps = self._stamp
+        stamp: i64 = stamps[len(stamps) - 1] + 1
+        stamps[len(stamps) - 1] = stamp
+        out = bytearray(nbytes)
+        derived_any = False
+        queue: list[int] = []
+        first: i64 = 0
+        for end in self._layer_end:
+            for r in range(first, end):
+                ok = True
+                for k in range(body_start[r], body_start[r + 1]):
+                    if not val[body_ids[k]]:
+                        ok = False
+                        break
+                if not ok:
+                    continue
+                for k in range(neg_start[r], neg_start[r + 1]):
+                    if val[neg_ids[k]]:
+                        ok = False
+                        break
+                if not ok:
+                    continue
+                c = n_inner[r]
+                if c:
+                    miss[r] = c
+                    stamps[r] = stamp
+                else:
+                    h = head[r]
+                    if not val[h]:
+                        val[h] = 1
+                        queue.append(h)
             while queue:
                 f = queue.pop()
-                for ri in watch.get(f, ()):
-                    c = missing.get(ri)
-                    if c is None:
+                out[f >> 3] |= 1 << (f & 7)
+                derived_any = True
+                for k in range(watch_start[f], watch_start[f + 1]):
+                    r = watch_ids[k]
+                    if stamps[r] != stamp:
                         continue
-                    if c > 1:
-                        missing[ri] = c - 1
-                        continue
-                    del missing[ri]
-                    head = rules[ri][3]
-                    if not s >> head & 1:
-                        s |= 1 << head
-                        queue.append(head)
-        return s
+                    c = miss[r] - 1
+                    miss[r] = c
+                    if c == 0:
+                        h = head[r]
+                        if not val[h]:
+                            val[h] = 1
+                            queue.append(h)
+            first = end
+        if not derived_any:
+            return s
+        return s | int.from_bytes(out, "little")
 
 
 def _necessary(task: GroundTask) -> tuple[int, list[int]]:
@@ -334,15 +436,17 @@ def _necessary(task: GroundTask) -> tuple[int, list[int]]:
     states (Fast Downward's translator drops such variables and operators).
     Returns (the mask of necessary facts, the necessary operator indices).
     """
-    ops = task.operators
+    ops: tuple[GroundOperator, ...] = task.operators
     n: int = task.num_facts
     f: i64
     i: i64
+    ces: tuple[GroundConditionalEffect, ...]
     # touching: fact -> the operators that add or delete it (rows of a CSR).
     changed: list[tuple[int, ...]] = []
     for op in ops:
         row: tuple[int, ...] = op.add + op.delete
-        for ce in op.cond_effects:
+        ces = op.cond_effects
+        for ce in ces:
             row = row + ce.add + ce.delete
         changed.append(row)
     start, touching = _transpose(changed, n)
@@ -367,7 +471,8 @@ def _necessary(task: GroundTask) -> tuple[int, list[int]]:
                 op = ops[i]
                 todo.extend(op.pre)
                 todo.extend(op.pre_neg)
-                for ce in op.cond_effects:
+                ces = op.cond_effects
+                for ce in ces:
                     todo.extend(ce.cond)
                     todo.extend(ce.cond_neg)
     return _mask_of_flags(needed), [i for i in range(len(ops)) if chosen[i]]
@@ -387,6 +492,7 @@ def _mask_of_flags(flags: vec[i64] | list[int]) -> int:
 def _flat(
     task: GroundTask,
     all_operators: bool,
+    defer_axioms: bool = False,
 ) -> tuple[
     Callable[[int], list[int]],
     list[int],
@@ -395,19 +501,23 @@ def _flat(
     int,
     int,
     Callable[[int, int], int] | None,
+    AxiomEvaluator | None,
 ]:
     """What both searches bind locally.
 
     The successor generator (necessary operators only, see
     :func:`_necessary`), per-operator costs, keep and add masks, the initial
     state (axioms closed), the mask of necessary facts (states are told apart
-    on these bits only) and a transition function for tasks that need more
-    than ``(s & keep) | add`` (axioms or conditional effects), else ``None``.
-    With ``all_operators`` the successor generator keeps every operator: a
+    on these bits only), a transition function for tasks that need more
+    than ``(s & keep) | add`` (axioms or conditional effects), else ``None``,
+    and the axiom evaluator (``None`` without axioms).  With
+    ``defer_axioms`` the transition does not evaluate the axioms (the
+    caller closes the states it uses; see :func:`astar`).  With
+    ``all_operators`` the successor generator keeps every operator: a
     pruning function's guarantee (e.g. strong stubborn sets) is stated for
     the whole task, so its choices are not filtered further.
     """
-    ops = task.operators
+    ops: tuple[GroundOperator, ...] = task.operators
     rel, useful = _necessary(task)
     if all_operators:
         useful = list(range(len(ops)))
@@ -415,11 +525,16 @@ def _flat(
     init = task.initial
     keeps = [~op.del_mask for op in ops]
     adds = [op.add_mask for op in ops]
+    close: AxiomEvaluator | None = None
+    has_cond = any(op.cond_effects for op in ops)
     if task.axioms:
         close = AxiomEvaluator(task)
         init = close(init)
-        transition = _Transition(ops, keeps, adds, close)
-    elif any(op.cond_effects for op in ops):
+        if not defer_axioms:
+            transition = _Transition(ops, keeps, adds, close)
+        elif has_cond:
+            transition = _Transition(ops, keeps, adds, None)
+    elif has_cond:
         transition = _Transition(ops, keeps, adds, None)
     return (
         SuccessorGenerator(ops, useful).applicable,
@@ -429,6 +544,7 @@ def _flat(
         init,
         rel,
         transition,
+        close,
     )
 
 
@@ -486,19 +602,36 @@ def _extract(
     return tuple(path)
 
 
-def _push(
-    buckets: dict[tuple[int | float, int | float], deque[tuple[int, int, int]]],
-    keys: list[tuple[int | float, int | float]],
-    key: tuple[int | float, int | float],
-    entry: tuple[int, int, int],
-) -> None:
-    """Append ``entry`` to the FIFO bucket of ``key`` in A*'s open list."""
-    b = buckets.get(key)
-    if b is None:
-        buckets[key] = deque([entry])
-        heapq.heappush(keys, key)
-    else:
-        b.append(entry)
+@final
+class _Fifo:
+    """One bucket of A*'s open list: entries ``(g, state, key)`` in arrival order.
+
+    A list read from ``head`` on (cheaper to make and to use than a deque,
+    which matters for small tasks); the consumed front is dropped once it is
+    most of the list, so memory stays within twice the live entries.
+    """
+
+    __slots__ = ("head", "items")
+
+    def __init__(self, entry: tuple[int, int, int]) -> None:
+        self.items: list[tuple[int, int, int]] = [entry]
+        self.head: i64 = 0
+
+    def pop(self) -> tuple[int, int, int]:
+        """The oldest entry (the bucket must not be empty)."""
+        items = self.items
+        head = self.head
+        entry = items[head]
+        head += 1
+        if head >= 1024 and 2 * head >= len(items):
+            del items[:head]
+            head = 0
+        self.head = head
+        return entry
+
+    def empty(self) -> bool:
+        """True when every entry has been popped."""
+        return self.head >= len(self.items)
 
 
 def astar(
@@ -539,14 +672,28 @@ def astar(
     and never reached are never evaluated.
     """
     h_fn: Heuristic = heuristic if heuristic is not None else _zero
+    # LM-cut is called directly (a native call) rather than as any callable.
+    lmcut = heuristic if isinstance(heuristic, LMCutHeuristic) else None
     limits = _Limits(time_limit, node_limit, memory_limit_mb)
     ops = task.operators
-    applicable, costs, keeps, adds, init, rel, transition = _flat(task, pruning is not None)
+    # With axioms, a generated state is closed (its derived facts computed)
+    # only when it is popped: derived facts are a function of the others, so
+    # states are told apart on the non-derived necessary facts alone (the
+    # same partition as on all necessary facts, since the bodies of
+    # necessary derived facts are necessary), and most generated states are
+    # never popped.  Orbit search (representatives of closed states) and
+    # eager evaluation (which evaluates at generation) close at generation.
+    defer = bool(task.axioms) and canonical is None and lazy
+    applicable, costs, keeps, adds, init, rel, transition, close = _flat(
+        task, pruning is not None, defer
+    )
+    if close is not None and defer:
+        rel &= close._clear
     goal_mask: int = task.goal_mask
     goal_neg: int = task.goal_neg_mask
     inf = math.inf
 
-    h0 = h_fn(init)
+    h0 = h_fn(init) if lmcut is None else lmcut(init)
     res = SearchResult(SearchStatus.UNSOLVABLE, initial_h=h0, evaluated=1, algorithm="astar")
     if h0 == inf:
         res.message = "the heuristic proves the initial state a dead end"
@@ -561,10 +708,12 @@ def astar(
     parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
     closed: set[int] = set()
     # open list: (f, h) keys in a heap, a FIFO bucket of (g, real state, key) per key
-    buckets: dict[tuple[int | float, int | float], deque[tuple[int, int, int]]] = {
-        (h0, h0): deque([(0, init, k0)])
-    }
+    buckets: dict[tuple[int | float, int | float], _Fifo] = {(h0, h0): _Fifo((0, init, k0))}
     keys: list[tuple[int | float, int | float]] = [(h0, h0)]
+    # Bound once: compiled, a module attribute is looked up by name at every
+    # call, and these run once per generated state.
+    heappush = heapq.heappush
+    heappop = heapq.heappop
     expanded = generated = evaluated = reopened = 0
     evaluated = 1
     last_jump_f: int | float = -1
@@ -574,22 +723,30 @@ def astar(
     while keys:
         key = keys[0]
         bucket = buckets[key]
-        g, s, sk = bucket.popleft()
-        if not bucket:
-            heapq.heappop(keys)
+        g, s, sk = bucket.pop()
+        if bucket.empty():
+            heappop(keys)
             del buckets[key]
         og, oh = gh[sk]
         if og < g or sk in closed:
             continue
+        if defer and close is not None:
+            s = close(s)
         if oh < 0:
             # Deferred: evaluate now; expand only if the value keeps (f, h).
-            oh = h_fn(s)
+            oh = h_fn(s) if lmcut is None else lmcut(s)
             evaluated += 1
             gh[sk] = (g, oh)
             if oh == inf:
                 continue
             if oh != key[1] or g + oh != key[0]:
-                _push(buckets, keys, (g + oh, oh), (g, s, sk))
+                back = (g + oh, oh)
+                b = buckets.get(back)
+                if b is None:
+                    buckets[back] = _Fifo((g, s, sk))
+                    heappush(keys, back)
+                else:
+                    b.items.append((g, s, sk))
                 continue
         closed.add(sk)
         f = key[0]
@@ -630,7 +787,7 @@ def astar(
                         h = 0
                     gh[tk] = (ng, -1)
                 else:
-                    h = h_fn(t)
+                    h = h_fn(t) if lmcut is None else lmcut(t)
                     evaluated += 1
                     gh[tk] = (ng, h)
                     if h == inf:
@@ -650,7 +807,14 @@ def astar(
                     closed.discard(tk)
                     reopened += 1
             parents[tk] = (sk, i)
-            _push(buckets, keys, (ng + h, h), (ng, t, tk))
+            # Into the FIFO bucket of (f, h); a new key also enters the heap.
+            fh = (ng + h, h)
+            b = buckets.get(fh)
+            if b is None:
+                buckets[fh] = _Fifo((ng, t, tk))
+                heappush(keys, fh)
+            else:
+                b.items.append((ng, t, tk))
     else:
         res.message = "search space exhausted: no plan exists"
 
@@ -706,7 +870,7 @@ def gbfs(
     """
     limits = _Limits(time_limit, node_limit, memory_limit_mb)
     ops = task.operators
-    applicable, costs, keeps, adds, init, rel, transition = _flat(task, pruning is not None)
+    applicable, costs, keeps, adds, init, rel, transition, _close = _flat(task, pruning is not None)
     goal_mask: int = task.goal_mask
     goal_neg: int = task.goal_neg_mask
     inf = math.inf
@@ -723,11 +887,13 @@ def gbfs(
     parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
     counter = 0
     heap: list[tuple[int | float, int, int]] = [(h0, counter, init)]
+    heappush = heapq.heappush  # bound once (see astar)
+    heappop = heapq.heappop
     expanded = generated = 0
     evaluated = 1
     next_check = _CHECK_EVERY
     while heap:
-        _h, _c, s = heapq.heappop(heap)
+        _h, _c, s = heappop(heap)
         sk = s & rel
         expanded += 1
         if (s & goal_mask) == goal_mask and not s & goal_neg:
@@ -758,7 +924,7 @@ def gbfs(
                 continue
             parents[tk] = (sk, i)
             counter += 1
-            heapq.heappush(heap, (h, counter, t))
+            heappush(heap, (h, counter, t))
     else:
         res.message = "search space exhausted: no plan exists"
     res.expanded = expanded

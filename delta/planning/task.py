@@ -57,6 +57,17 @@ def mask_of(ids: Iterable[int]) -> int:
     return m
 
 
+def _tuples(obj: object, fields: tuple[str, ...]) -> None:
+    """Turn the given sequence fields of ``obj`` into tuples (hand-built tasks may pass lists).
+
+    The compiled planner modules read these fields as tuples.
+    """
+    for name in fields:
+        value = getattr(obj, name)
+        if type(value) is not tuple:
+            object.__setattr__(obj, name, tuple(value))
+
+
 def ids_of(mask: int) -> Iterator[int]:
     """The fact ids set in ``mask``, in increasing order."""
     i = 0
@@ -81,6 +92,7 @@ class GroundConditionalEffect:
     del_mask: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        _tuples(self, ("cond", "cond_neg", "add", "delete"))
         object.__setattr__(self, "cond_mask", mask_of(self.cond))
         object.__setattr__(self, "cond_neg_mask", mask_of(self.cond_neg))
         object.__setattr__(self, "add_mask", mask_of(self.add))
@@ -114,6 +126,7 @@ class GroundOperator:
     del_mask: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        _tuples(self, ("args", "pre", "pre_neg", "add", "delete", "cond_effects"))
         object.__setattr__(self, "pre_mask", mask_of(self.pre))
         object.__setattr__(self, "pre_neg_mask", mask_of(self.pre_neg))
         object.__setattr__(self, "add_mask", mask_of(self.add))
@@ -156,6 +169,9 @@ class GroundAxiom:
     body: tuple[int, ...]
     body_neg: tuple[int, ...]
     layer: int = 0
+
+    def __post_init__(self) -> None:
+        _tuples(self, ("body", "body_neg"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,6 +216,7 @@ class GroundTask:
     goal_neg_mask: int = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        _tuples(self, ("facts", "goal", "goal_neg", "operators", "axioms", "derived"))
         self.fact_ids = dict(zip(self.facts, range(len(self.facts))))
         self.goal_mask = mask_of(self.goal)
         self.goal_neg_mask = mask_of(self.goal_neg)

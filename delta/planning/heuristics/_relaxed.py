@@ -45,20 +45,24 @@ lists are CSR transposes built by counting.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Final
 
-from librt.vecs import vec
+from librt.vecs import append, vec
 from mypy_extensions import i64
 
 from delta.errors import UnsupportedFeatureError
-from delta.planning.task import GroundOperator, GroundTask
+from delta.pddl.model import Atom
+from delta.planning.task import GroundAxiom, GroundConditionalEffect, GroundOperator, GroundTask
 
 INF: Final = 1 << 60
 """The internal "unreached" cost (an int, so comparisons stay int-int)."""
 
 
-def _csr(rows: Sequence[Sequence[int]]) -> tuple[vec[i64], vec[i64]]:
+# Rows are typed as lists of tuples (not ``Sequence``): compiled, a loop over
+# a list or tuple indexes it directly instead of going through an iterator.
+
+
+def _csr(rows: list[tuple[int, ...]]) -> tuple[vec[i64], vec[i64]]:
     """Rows of ids as one flat vector: row ``r`` is ``ids[start[r]:start[r + 1]]``."""
     total: i64 = 0
     for row in rows:
@@ -74,7 +78,7 @@ def _csr(rows: Sequence[Sequence[int]]) -> tuple[vec[i64], vec[i64]]:
     return start, ids
 
 
-def _transpose(rows: Sequence[Sequence[int]], width: int) -> tuple[vec[i64], vec[i64]]:
+def _transpose(rows: list[tuple[int, ...]], width: int) -> tuple[vec[i64], vec[i64]]:
     """The CSR rows of the transpose: row ``f`` lists the rows containing ``f``, in order."""
     count = vec[i64]([0] * (width + 1))
     for row in rows:
@@ -111,7 +115,20 @@ def _unique(ids: tuple[int, ...] | list[int]) -> list[int]:
     return out
 
 
-def _sorted_by_name(ops: Sequence[GroundOperator]) -> bool:
+def _sort_by_key(items: list[int], key: vec[i64]) -> None:
+    """Sort ``items`` in place by ``key[item]`` (insertion sort, for short rows; keys are distinct)."""
+    i: i64
+    for i in range(1, len(items)):
+        x = items[i]
+        kx = key[x]
+        j: i64 = i - 1
+        while j >= 0 and key[items[j]] > kx:
+            items[j + 1] = items[j]
+            j -= 1
+        items[j + 1] = x
+
+
+def _sorted_by_name(ops: tuple[GroundOperator, ...]) -> bool:
     """True if ``ops`` are already in ``(action, args)`` order (a stable sort would keep them)."""
     for i in range(1, len(ops)):
         a = ops[i - 1]
@@ -140,42 +157,53 @@ def _precondition_keys(task: GroundTask) -> list[int]:
     id order did, while on the DELTA sub-problems the expansions become Fast
     Downward's.
     """
-    facts = task.facts
-    n: int = len(facts)
+    facts: tuple[Atom, ...] = task.facts
+    n: i64 = len(facts)
     pred_id: dict[str, int] = {}
-    pred_of: list[int] = []
+    pred_of = vec[i64]()
     for atom in facts:
         name: str = atom.predicate
         i = pred_id.get(name)
         if i is None:
             i = len(pred_id)
             pred_id[name] = i
-        pred_of.append(i)
+        pred_of = append(pred_of, i)
     k = len(pred_id)
-    succ: list[set[int]] = [set() for _ in range(k)]
+    # succ[p]: the bitset of the predicates q with an arc p -> q.
+    succ: list[int] = [0] * k
     seen_actions: set[str] = set()
-    for op in task.operators:
+    ops: tuple[GroundOperator, ...] = task.operators
+    for op in ops:
         # Ground operators of one action share their predicates (up to
         # literals grounding removed), so the first one stands for them all.
-        if op.action in seen_actions:
+        action: str = op.action
+        if action in seen_actions:
             continue
-        seen_actions.add(op.action)
-        reads = {pred_of[f] for f in op.pre} | {pred_of[f] for f in op.pre_neg}
-        writes = {pred_of[f] for f in op.add} | {pred_of[f] for f in op.delete}
-        for ce in op.cond_effects:
-            reads.update(pred_of[f] for f in (*ce.cond, *ce.cond_neg))
-            writes.update(pred_of[f] for f in (*ce.add, *ce.delete))
-        for a in reads | writes:
-            for b in writes:
-                if a != b:
-                    succ[a].add(b)
-    position = _scc_positions([sorted(x) for x in succ])
+        seen_actions.add(action)
+        reads = _predicates(op.pre, pred_of) | _predicates(op.pre_neg, pred_of)
+        writes = _predicates(op.add, pred_of) | _predicates(op.delete, pred_of)
+        ces: tuple[GroundConditionalEffect, ...] = op.cond_effects
+        for ce in ces:
+            reads |= _predicates(ce.cond, pred_of) | _predicates(ce.cond_neg, pred_of)
+            writes |= _predicates(ce.add, pred_of) | _predicates(ce.delete, pred_of)
+        for a in state_facts(reads | writes):
+            succ[a] |= writes & ~(1 << a)
+    position = _scc_positions([state_facts(x) for x in succ])
     keys = [0] * (2 * n)
+    f: i64
     for f in range(n):
         key = (position[pred_of[f]] * n + f) * 2
         keys[f] = key
         keys[n + f] = key + 1
     return keys
+
+
+def _predicates(ids: tuple[int, ...], pred_of: vec[i64]) -> int:
+    """The bitset of the predicates of the facts ``ids``."""
+    m = 0
+    for f in ids:
+        m |= 1 << pred_of[f]
+    return m
 
 
 def _scc_positions(succ: list[list[int]]) -> list[int]:
@@ -268,25 +296,36 @@ class RelaxedTask:
         # Annotated: the task's class is not compiled with this module, so
         # mypyc would otherwise treat these as arbitrary objects.
         n: int = task.num_facts
-        ops = task.operators
+        ops: tuple[GroundOperator, ...] = task.operators
+        # Operator fields are read into annotated locals for the same reason
+        # (a loop over a known tuple indexes it; an unknown object iterates).
+        ids: tuple[int, ...]
+        ces: tuple[GroundConditionalEffect, ...]
         f: i64
         c: i64
         o: i64
         # isneg[f]: f occurs negatively (and is not derived), so it gets a
         # complement, relaxed fact n + f.
         isneg = vec[i64]([0] * n)
-        for f in task.goal_neg:
+        ids = task.goal_neg
+        for f in ids:
             isneg[f] = 1
         for op in ops:
-            for f in op.pre_neg:
+            ids = op.pre_neg
+            for f in ids:
                 isneg[f] = 1
-            for ce in op.cond_effects:
-                for f in ce.cond_neg:
+            ces = op.cond_effects
+            for ce in ces:
+                ids = ce.cond_neg
+                for f in ids:
                     isneg[f] = 1
-        for ax in task.axioms:
-            for f in ax.body_neg:
+        axioms: tuple[GroundAxiom, ...] = task.axioms
+        for ax in axioms:
+            ids = ax.body_neg
+            for f in ids:
                 isneg[f] = 1
-        for f in task.derived:
+        ids = task.derived
+        for f in ids:
             isneg[f] = 0
         negated = [g for g in range(n) if isneg[g]]
         comp_mask = 0
@@ -305,13 +344,15 @@ class RelaxedTask:
 
         # Precondition rows are sorted by these keys (only LM-cut's
         # tie-breaking depends on the order; see _precondition_keys).
-        order_key = _precondition_keys(task)
+        order_key = vec[i64](_precondition_keys(task))
 
         def row(pre: list[int]) -> tuple[int, ...]:
             if not pre:
                 return (top,)
-            if len(pre) > 1:
-                pre.sort(key=order_key.__getitem__)
+            if len(pre) > 16:
+                pre.sort(key=lambda x: order_key[x])
+            elif len(pre) > 1:
+                _sort_by_key(pre, order_key)
             return tuple(pre)
 
         pres: list[tuple[int, ...]] = []
@@ -334,17 +375,20 @@ class RelaxedTask:
             groups.append(())
             return len(pres) - 1
 
+        op_costs: list[int] = []
         for op in ops:
-            if not isinstance(op.cost, int) or op.cost < 0:
+            cost_value: object = op.cost
+            if not isinstance(cost_value, int) or cost_value < 0:
                 raise UnsupportedFeatureError(
                     f"operator {op.name}: cost {op.cost!r} is not a non-negative integer "
                     "(the relaxation heuristics need integer costs; grounding ensures them)"
                 )
+            op_costs.append(cost_value)
         # Fast Downward's translator sorts operators by name; visiting them in
         # the same order makes tie-breaking (and so LM-cut values) agree more often.
-        order: Sequence[int] = range(len(ops))
+        order: list[int] = list(range(len(ops)))
         if not _sorted_by_name(ops):
-            order = sorted(range(len(ops)), key=lambda i: (ops[i].action, ops[i].args))
+            order.sort(key=lambda i: (ops[i].action, ops[i].args))
         # Marks with a per-operator stamp: in the precondition, in the effects,
         # among the (positive) add effects.
         in_pre = vec[i64]([0] * nrf)
@@ -355,23 +399,26 @@ class RelaxedTask:
             op = ops[index]
             stamp += 1
             pre: list[int] = []
-            for f in op.pre:
+            ids = op.pre
+            for f in ids:
                 if in_pre[f] != stamp:
                     in_pre[f] = stamp
                     pre.append(f)
-            for f in op.pre_neg:
+            ids = op.pre_neg
+            for f in ids:
                 if isneg[f]:
                     c = n + f
                     if in_pre[c] != stamp:
                         in_pre[c] = stamp
                         pre.append(c)
-            if op.cond_effects:
+            ces = op.cond_effects
+            if ces:
                 members: list[int] = []
                 unconditional = list(op.add)
                 if negated:
                     unconditional += comp(set(op.delete).difference(op.add))
                 conditional: list[tuple[list[int], list[int]]] = []
-                for ce in op.cond_effects:
+                for ce in ces:
                     ce_adds = [*ce.add, *comp(set(ce.delete).difference(ce.add))]
                     if not ce_adds:
                         continue
@@ -382,11 +429,11 @@ class RelaxedTask:
                         unconditional.extend(ce_adds)
                     else:
                         conditional.append((pre + cond, ce_adds))
-                r = add(pre, unconditional, op.cost, index)
+                r = add(pre, unconditional, op_costs[index], index)
                 if r >= 0:
                     members.append(r)
                 for cpre, cadd in conditional:
-                    r = add(cpre, cadd, op.cost, index)
+                    r = add(cpre, cadd, op_costs[index], index)
                     if r >= 0:
                         members.append(r)
                 if len(members) > 1:
@@ -398,7 +445,8 @@ class RelaxedTask:
             # The common case: add effects not in the precondition, first
             # occurrence kept, then the complements of the deleted facts.
             eff: list[int] = []
-            for f in op.add:
+            ids = op.add
+            for f in ids:
                 in_add[f] = stamp
                 if in_pre[f] != stamp and in_eff[f] != stamp:
                     in_eff[f] = stamp
@@ -408,7 +456,8 @@ class RelaxedTask:
                 # iteration order of the set of deleted facts.
                 k: i64 = 0
                 last: i64 = -1
-                for f in op.delete:
+                ids = op.delete
+                for f in ids:
                     if isneg[f] and in_add[f] != stamp:
                         k += 1
                         last = f
@@ -418,7 +467,7 @@ class RelaxedTask:
                         in_eff[c] = stamp
                         eff.append(c)
                 elif k > 1:
-                    for f in set(op.delete).difference(op.add):
+                    for f in set(ids).difference(op.add):
                         if isneg[f]:
                             c = n + f
                             if in_pre[c] != stamp and in_eff[c] != stamp:
@@ -428,11 +477,11 @@ class RelaxedTask:
                 continue
             pres.append(row(pre))
             effs.append(tuple(eff))
-            costs.append(op.cost)
+            costs.append(op_costs[index])
             owner.append(index)
             groups.append(())
 
-        for ax in task.axioms:
+        for ax in axioms:
             add(_unique([*ax.body, *comp(ax.body_neg)]), [ax.head], 0, -1)
 
         goal_pre = _unique([*task.goal, *comp(task.goal_neg)])
@@ -552,11 +601,25 @@ class RelaxedTask:
 
 
 def state_facts(state: int) -> list[int]:
-    """The fact ids set in ``state`` in increasing order (fast for wide bitsets)."""
-    bits = bin(state)[:1:-1]
+    """The fact ids set in ``state`` (not negative) in increasing order.
+
+    The bitset is read as bytes (one conversion), so the loop runs on native
+    ints; the zero bytes of a sparse state cost one test each.
+    """
     out: list[int] = []
-    i = bits.find("1")
-    while i >= 0:
-        out.append(i)
-        i = bits.find("1", i + 1)
+    if state <= 0:
+        return out
+    nbytes: i64 = (state.bit_length() + 7) >> 3
+    raw = state.to_bytes(nbytes, "little")
+    i: i64
+    b: i64
+    f: i64
+    for i in range(nbytes):
+        b = raw[i]
+        f = i << 3
+        while b:
+            if b & 1:
+                out.append(f)
+            b >>= 1
+            f += 1
     return out
