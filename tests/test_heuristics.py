@@ -5,6 +5,7 @@ from __future__ import annotations
 import heapq
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -1023,14 +1024,8 @@ def test_astar_closes_axioms_when_a_state_is_popped(t: GroundTask) -> None:
     h = LMCutHeuristic(t)
     popped = astar(t, h)
     generated = astar(t, h, canonical=lambda k: k)
-    assert popped.status is generated.status
-    assert (popped.cost, popped.expanded, popped.generated, popped.evaluated) == (
-        generated.cost,
-        generated.expanded,
-        generated.generated,
-        generated.evaluated,
-    )
-    assert popped.operators == generated.operators
+    # every field (status, plan, counts, message) but the clock
+    assert replace(popped, search_time=0.0) == replace(generated, search_time=0.0)
     if popped.solved:
         s = t.close(t.initial)
         for o in popped.operators or ():

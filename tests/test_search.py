@@ -8,6 +8,7 @@ import random
 import signal
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -604,14 +605,8 @@ def test_lmcut_is_called_like_any_heuristic() -> None:
         h = LMCutHeuristic(task)
         direct = astar(task, h)
         wrapped = astar(task, lambda s, h=h: h(s))
-        assert direct.status is wrapped.status
-        assert (direct.cost, direct.expanded, direct.generated, direct.evaluated) == (
-            wrapped.cost,
-            wrapped.expanded,
-            wrapped.generated,
-            wrapped.evaluated,
-        )
-        assert direct.operators == wrapped.operators
+        # every field (status, plan, counts, message) but the clock
+        assert replace(direct, search_time=0.0) == replace(wrapped, search_time=0.0)
         assert direct.initial_h == wrapped.initial_h == h(task.initial)
 
 
@@ -622,7 +617,15 @@ def test_hand_built_tasks_may_use_lists() -> None:
     o2 = GroundOperator("b", [], [1], [], [], [], 1, [ce])  # type: ignore[arg-type]
     ax = GroundAxiom(3, [2], [])  # type: ignore[arg-type]
     task = GroundTask(
-        "t", "d", [Atom("p"), Atom("q"), Atom("r"), Atom("s")], 1, [3], [], [o, o2], [ax], [3]  # type: ignore[arg-type]
+        "t",
+        "d",
+        [Atom("p"), Atom("q"), Atom("r"), Atom("s")],
+        1,
+        [3],
+        [],
+        [o, o2],
+        [ax],
+        [3],  # type: ignore[arg-type]
     )
     for obj, names in [
         (o, ("args", "pre", "pre_neg", "add", "delete", "cond_effects")),

@@ -25,11 +25,11 @@ only the operators whose key fact it contains instead of all of them.
 from __future__ import annotations
 
 import enum
-import heapq
 import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from heapq import heappop, heappush
 from typing import final
 
 from librt.vecs import vec
@@ -634,6 +634,21 @@ class _Fifo:
         return self.head >= len(self.items)
 
 
+def _push(
+    buckets: dict[tuple[int | float, int | float], _Fifo],
+    keys: list[tuple[int | float, int | float]],
+    key: tuple[int | float, int | float],
+    entry: tuple[int, int, int],
+) -> None:
+    """Append ``entry`` to the FIFO bucket of ``key`` in A*'s open list (a new key enters the heap)."""
+    b = buckets.get(key)
+    if b is None:
+        buckets[key] = _Fifo(entry)
+        heappush(keys, key)
+    else:
+        b.items.append(entry)
+
+
 def astar(
     task: GroundTask,
     heuristic: Heuristic | None = None,
@@ -710,10 +725,6 @@ def astar(
     # open list: (f, h) keys in a heap, a FIFO bucket of (g, real state, key) per key
     buckets: dict[tuple[int | float, int | float], _Fifo] = {(h0, h0): _Fifo((0, init, k0))}
     keys: list[tuple[int | float, int | float]] = [(h0, h0)]
-    # Bound once: compiled, a module attribute is looked up by name at every
-    # call, and these run once per generated state.
-    heappush = heapq.heappush
-    heappop = heapq.heappop
     expanded = generated = evaluated = reopened = 0
     evaluated = 1
     last_jump_f: int | float = -1
@@ -740,13 +751,7 @@ def astar(
             if oh == inf:
                 continue
             if oh != key[1] or g + oh != key[0]:
-                back = (g + oh, oh)
-                b = buckets.get(back)
-                if b is None:
-                    buckets[back] = _Fifo((g, s, sk))
-                    heappush(keys, back)
-                else:
-                    b.items.append((g, s, sk))
+                _push(buckets, keys, (g + oh, oh), (g, s, sk))
                 continue
         closed.add(sk)
         f = key[0]
@@ -807,14 +812,7 @@ def astar(
                     closed.discard(tk)
                     reopened += 1
             parents[tk] = (sk, i)
-            # Into the FIFO bucket of (f, h); a new key also enters the heap.
-            fh = (ng + h, h)
-            b = buckets.get(fh)
-            if b is None:
-                buckets[fh] = _Fifo((ng, t, tk))
-                heappush(keys, fh)
-            else:
-                b.items.append((ng, t, tk))
+            _push(buckets, keys, (ng + h, h), (ng, t, tk))
     else:
         res.message = "search space exhausted: no plan exists"
 
@@ -887,8 +885,6 @@ def gbfs(
     parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
     counter = 0
     heap: list[tuple[int | float, int, int]] = [(h0, counter, init)]
-    heappush = heapq.heappush  # bound once (see astar)
-    heappop = heapq.heappop
     expanded = generated = 0
     evaluated = 1
     next_check = _CHECK_EVERY
