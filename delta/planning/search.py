@@ -36,7 +36,7 @@ from librt.vecs import vec
 from mypy_extensions import i64
 
 from delta._native import checkpoint
-from delta.planning.heuristics._relaxed import _csr, _transpose
+from delta.planning.heuristics._relaxed import _csr, _transpose, state_facts
 from delta.planning.heuristics.lmcut import LMCutHeuristic
 from delta.planning.plan import Plan, PlanStep
 from delta.planning.task import GroundAxiom, GroundConditionalEffect, GroundOperator, GroundTask
@@ -294,20 +294,18 @@ class AxiomEvaluator:
         for ax in axioms:
             by_layer.setdefault(ax.layer, []).append(ax)
         # Rules in layer order; rule r's fixed body is body_ids[body_start[r]:
-        # body_start[r + 1]], its negative body likewise, n_inner[r] its
-        # distinct same-layer body facts; watch row f lists the rules with f
-        # as a same-layer body fact.
+        # body_start[r + 1]], its negative body likewise, n_inner[r] the
+        # number of its distinct same-layer body facts; watch row f (the
+        # transpose of those) lists the rules with f as a same-layer body fact.
         bodies: list[tuple[int, ...]] = []
         negs: list[tuple[int, ...]] = []
         heads: list[int] = []
-        n_inner: list[int] = []
-        watch_rows: list[list[int]] = [[] for _ in range(n)]
+        inners: list[tuple[int, ...]] = []
         layer_end: list[int] = []
         for layer in sorted(by_layer):
             layer_axioms = by_layer[layer]
             layer_heads = {ax.head for ax in layer_axioms}
             for ax in layer_axioms:
-                r = len(heads)
                 fixed: list[int] = []
                 inner: set[int] = set()
                 body: tuple[int, ...] = ax.body
@@ -316,25 +314,23 @@ class AxiomEvaluator:
                         inner.add(f)
                     else:
                         fixed.append(f)
-                for f in sorted(inner):
-                    watch_rows[f].append(r)
                 bodies.append(tuple(fixed))
                 negs.append(tuple(ax.body_neg))
                 heads.append(ax.head)
-                n_inner.append(len(inner))
+                inners.append(tuple(sorted(inner)))
             layer_end.append(len(heads))
         self._body_start, self._body_ids = _csr(bodies)
         self._neg_start, self._neg_ids = _csr(negs)
-        self._watch_start, self._watch_ids = _csr([tuple(w) for w in watch_rows])
+        self._watch_start, self._watch_ids = _transpose(inners, n)
         self._head = vec[i64](heads)
-        self._n_inner = vec[i64](n_inner)
+        self._n_inner = vec[i64]([len(x) for x in inners])
         self._layer_end = vec[i64](layer_end)
-        self._nbytes: i64 = (n + 7) >> 3
+        nbytes: int = (task.num_facts + 7) >> 3
+        self._nbytes: i64 = nbytes
         # Bits at or above the task's facts (none in a real state) are left
         # as they are.
-        nbits: int = 8 * ((task.num_facts + 7) >> 3)
-        self._width: int = (1 << nbits) - 1
-        self._zeros = vec[i64]([0] * (8 * self._nbytes))
+        self._width: int = (1 << (8 * nbytes)) - 1
+        self._zeros = vec[i64]([0] * (8 * nbytes))
         # miss[r]: same-layer facts rule r still waits for, valid when
         # stamp[r] is the current call's stamp.
         self._miss = vec[i64]([0] * len(heads))
@@ -342,8 +338,6 @@ class AxiomEvaluator:
 
     def __call__(self, state: int) -> int:
         """``state`` with its derived facts recomputed from the non-derived ones."""
-        i: i64
-        b: i64
         f: i64
         r: i64
         k: i64
@@ -352,15 +346,8 @@ class AxiomEvaluator:
         s = state & self._clear
         nbytes = self._nbytes
         val = self._zeros[:]
-        raw = (s & self._width).to_bytes(nbytes, "little")
-        for i in range(nbytes):
-            b = raw[i]
-            f = i << 3
-            while b:
-                if b & 1:
-                    val[f] = 1
-                b >>= 1
-                f += 1
+        for f in state_facts(s & self._width):
+            val[f] = 1
         body_start = self._body_start
         body_ids = self._body_ids
         neg_start = self._neg_start
@@ -702,8 +689,9 @@ def astar(
     applicable, costs, keeps, adds, init, rel, transition, close = _flat(
         task, pruning is not None, defer
     )
-    if close is not None and defer:
-        rel &= close._clear
+    close_at_pop = close if defer else None
+    if close_at_pop is not None:
+        rel &= close_at_pop._clear
     goal_mask: int = task.goal_mask
     goal_neg: int = task.goal_neg_mask
     inf = math.inf
@@ -741,8 +729,8 @@ def astar(
         og, oh = gh[sk]
         if og < g or sk in closed:
             continue
-        if defer and close is not None:
-            s = close(s)
+        if close_at_pop is not None:
+            s = close_at_pop(s)
         if oh < 0:
             # Deferred: evaluate now; expand only if the value keeps (f, h).
             oh = h_fn(s) if lmcut is None else lmcut(s)

@@ -115,6 +115,12 @@ def _unique(ids: tuple[int, ...] | list[int]) -> list[int]:
     return out
 
 
+def _set_flags(flags: vec[i64], ids: tuple[int, ...], value: i64) -> None:
+    """``flags[f] = value`` for every ``f`` in ``ids``."""
+    for f in ids:
+        flags[f] = value
+
+
 def _sort_by_key(items: list[int], key: vec[i64]) -> None:
     """Sort ``items`` in place by ``key[item]`` (insertion sort, for short rows; keys are distinct)."""
     i: i64
@@ -307,26 +313,16 @@ class RelaxedTask:
         # isneg[f]: f occurs negatively (and is not derived), so it gets a
         # complement, relaxed fact n + f.
         isneg = vec[i64]([0] * n)
-        ids = task.goal_neg
-        for f in ids:
-            isneg[f] = 1
+        _set_flags(isneg, task.goal_neg, 1)
         for op in ops:
-            ids = op.pre_neg
-            for f in ids:
-                isneg[f] = 1
+            _set_flags(isneg, op.pre_neg, 1)
             ces = op.cond_effects
             for ce in ces:
-                ids = ce.cond_neg
-                for f in ids:
-                    isneg[f] = 1
+                _set_flags(isneg, ce.cond_neg, 1)
         axioms: tuple[GroundAxiom, ...] = task.axioms
         for ax in axioms:
-            ids = ax.body_neg
-            for f in ids:
-                isneg[f] = 1
-        ids = task.derived
-        for f in ids:
-            isneg[f] = 0
+            _set_flags(isneg, ax.body_neg, 1)
+        _set_flags(isneg, task.derived, 0)
         negated = [g for g in range(n) if isneg[g]]
         comp_mask = 0
         for g in negated:  # a Python int: a native shift would overflow
