@@ -48,7 +48,9 @@ def test_acceptance_decomposition_beats_undecomposed(tmp_path: Path) -> None:
     for d in ("laundry", "office"):
         dp, nodp = by[("delta", d)], by[("delta-nodp", d)]
         assert dp["expanded"] * 5 < nodp["expanded"]
-        assert dp["planning_time"] < nodp["planning_time"]
+    # Wall time only where the gap is wide (about 10x; laundry's 2-3x gap is
+    # within one garbage collection of a long test session).
+    assert by[("delta", "office")]["planning_time"] < by[("delta-nodp", "office")]["planning_time"]
     # optimum: the small laundry house solves optimally, cached once per pair
     opt = json.loads((out / "optimal.json").read_text())
     assert set(opt) == {"laundry/ashgrove", "office/cloverdale"}

@@ -63,6 +63,13 @@ from delta.pddl.model import (
     is_variable,
 )
 from delta.planning._datalog import Engine, Rule, RuleAtom, Step, _plan_cache, make_room
+from delta.planning._invariants import _clear_cache as _clear_invariant_cache
+from delta.planning._invariants import (
+    inapplicable_operators,
+    mutex_groups,
+    pruning_invariants,
+    relaxed_reachable,
+)
 from delta.planning.normalize import (
     TYPE_PREFIX,
     NormalAction,
@@ -81,6 +88,7 @@ from delta.planning.task import (
     GroundTask,
     _new_ground_operator,
     _new_ground_operator_masked,
+    ids_of,
 )
 
 __all__ = ["GroundingStats", "clear_cache", "ground"]
@@ -1304,6 +1312,34 @@ class _Grounder:
         return list(dict.fromkeys(axioms))
 
 
+def _without_mutex_preconditions(
+    norm: NormalTask,
+    facts: Sequence[Atom],
+    ops: list[GroundOperator],
+    axioms: Sequence[GroundAxiom],
+    initial: int,
+) -> list[GroundOperator]:
+    """``ops`` without the operators that no reachable state can apply.
+
+    First those with two preconditions in one mutex group (see
+    :mod:`delta.planning._invariants`), then those that relaxed
+    reachability no longer reaches without them.
+    """
+    invariants, actions = pruning_invariants(norm)
+    if not invariants:
+        return ops
+    groups = mutex_groups(invariants, norm.init)
+    checked = [i for i, op in enumerate(ops) if op.action in actions]
+    hits = inapplicable_operators(groups, facts, [ops[i].pre for i in checked])
+    dropped = [checked[j] for j in hits]
+    if not dropped:
+        return ops
+    gone = set(dropped)
+    kept = [op for i, op in enumerate(ops) if i not in gone]
+    reach = relaxed_reachable(len(facts), ids_of(initial), kept, axioms)
+    return [op for op, ok in zip(kept, reach, strict=True) if ok]
+
+
 def clear_cache() -> None:
     """Empty the bounded caches that let :func:`ground` reuse domain-level work.
 
@@ -1314,6 +1350,7 @@ def clear_cache() -> None:
     memory.
     """
     _clear_normalize_cache()
+    _clear_invariant_cache()
     _rules_cache.clear()
     _plan_cache.clear()
     _ops_cache.clear()
@@ -1321,6 +1358,9 @@ def clear_cache() -> None:
 
 def ground(domain: Domain, problem: Problem) -> GroundTask:
     """Ground ``problem`` over ``domain`` into a :class:`GroundTask` by relaxed reachability.
+
+    Operators that no reachable state can apply (two preconditions in one
+    mutex group, see :mod:`delta.planning._invariants`) are dropped.
 
     Raises :class:`~delta.errors.GroundingError` for a task that cannot be
     grounded (e.g. an action cost without a value) and
@@ -1373,6 +1413,8 @@ def ground(domain: Domain, problem: Problem) -> GroundTask:
     initial = 0
     for i in itertools.chain(init_ids, initial_extra):
         initial |= 1 << i
+    n_ops = len(ops)
+    ops = _without_mutex_preconditions(norm, g.facts, ops, axioms, initial)
     t3 = time.perf_counter()
     stats = GroundingStats(
         time=t3 - t0,
@@ -1383,6 +1425,7 @@ def ground(domain: Domain, problem: Problem) -> GroundTask:
         operators=len(ops),
         axioms=len(axioms),
         relaxed_reachable_actions=relaxed,
+        mutex_pruned_operators=n_ops - len(ops),
     )
     task = GroundTask(
         name=problem.name,

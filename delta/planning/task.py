@@ -187,6 +187,8 @@ class GroundingStats:
     axioms: int
     relaxed_reachable_actions: int
     """Action instances (per DNF clause) found by relaxed reachability, before pruning."""
+    mutex_pruned_operators: int = 0
+    """Operators dropped because two of their preconditions are mutex (never both true)."""
 
 
 def is_artificial(op: GroundOperator) -> bool:
