@@ -9,9 +9,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from delta.pddl.model import Domain, Problem
 from delta.pddl.parser import parse_domain, parse_problem
 from delta.planning import grounding
 from delta.planning._invariants import (
+    Invariant,
     balanced_invariants,
     inapplicable_operators,
     mutex_groups,
@@ -84,7 +86,7 @@ BREAKERS = {
 }
 
 
-def _task(domain_text: str, problem_text: str) -> tuple[GroundTask, object, object]:
+def _task(domain_text: str, problem_text: str) -> tuple[GroundTask, Domain, Problem]:
     d = parse_domain(domain_text)
     p = parse_problem(problem_text, d)
     return ground(d, p), d, p
@@ -94,11 +96,11 @@ def _names(task: GroundTask) -> set[str]:
     return {op.name for op in task.operators}
 
 
-def _unpruned(monkeypatch: pytest.MonkeyPatch, d: object, p: object) -> GroundTask:
+def _unpruned(monkeypatch: pytest.MonkeyPatch, d: Domain, p: Problem) -> GroundTask:
     with monkeypatch.context() as m:
         m.setattr(grounding, "_without_mutex_preconditions", lambda norm, f, ops, ax, i: ops)
         clear_cache()
-        task = ground(d, p)  # type: ignore[arg-type]
+        task = ground(d, p)
     clear_cache()
     return task
 
@@ -117,7 +119,7 @@ def _reachable(task: GroundTask, limit: int = 50_000) -> list[int]:
     return list(seen)
 
 
-def _group_ids(task: GroundTask, groups: list) -> list[list[int]]:
+def _group_ids(task: GroundTask, groups: list[Invariant]) -> list[list[int]]:
     """For each group instance, the ids of its facts (only instances with 2+ facts)."""
     members: dict[tuple[int, tuple[str, ...]], list[int]] = {}
     for i, atom in enumerate(task.facts):
@@ -128,17 +130,17 @@ def _group_ids(task: GroundTask, groups: list) -> list[list[int]]:
     return [ids for ids in members.values() if len(ids) > 1]
 
 
-def _check_sound(monkeypatch: pytest.MonkeyPatch, d: object, p: object) -> tuple[int, int]:
+def _check_sound(monkeypatch: pytest.MonkeyPatch, d: Domain, p: Problem) -> tuple[int, int]:
     """Every dropped operator is inapplicable and every group holds at most one
     fact in every reachable state (breadth-first over the full task).
     Returns (operators dropped, group instances checked)."""
-    pruned_task = ground(d, p)  # type: ignore[arg-type]
+    pruned_task = ground(d, p)
     full = _unpruned(monkeypatch, d, p)
     kept = _names(pruned_task)
     dropped = [op for op in full.operators if op.name not in kept]
     assert pruned_task.stats is not None
     assert pruned_task.stats.mutex_pruned_operators == len(dropped)
-    norm = normalize(d, p)  # type: ignore[arg-type]
+    norm = normalize(d, p)
     groups = mutex_groups(balanced_invariants(norm), norm.init)
     instances = _group_ids(full, groups)
     for s in _reachable(full):
@@ -174,7 +176,7 @@ def test_operators_needing_two_tokens_are_dropped_and_the_goal_is_unreachable() 
     task, d, p = _task(TOKENS % "", TOKENS_PROBLEM % "(at a)")
     assert not any(op.action == "needs-two" for op in task.operators)
     assert task.stats is not None and task.stats.mutex_pruned_operators == 6
-    assert NativePlanner().solve(d, p).status is PlanStatus.UNSOLVABLE  # type: ignore[arg-type]
+    assert NativePlanner().solve(d, p).status is PlanStatus.UNSOLVABLE
 
 
 @pytest.mark.parametrize("name", sorted(BREAKERS))
@@ -183,14 +185,14 @@ def test_an_action_that_can_add_a_second_token_keeps_every_operator(name: str) -
     task, d, p = _task(TOKENS % BREAKERS[name], TOKENS_PROBLEM % init)
     assert task.stats is not None and task.stats.mutex_pruned_operators == 0
     assert any(op.action == "needs-two" for op in task.operators)
-    res = NativePlanner().solve(d, p)  # type: ignore[arg-type]
+    res = NativePlanner().solve(d, p)
     assert res.status is PlanStatus.SOLVED_OPTIMALLY and res.plan is not None
 
 
 def test_an_initial_state_with_two_tokens_keeps_every_operator() -> None:
     task, d, p = _task(TOKENS % "", TOKENS_PROBLEM % "(at a) (at b)")
     assert task.stats is not None and task.stats.mutex_pruned_operators == 0
-    res = NativePlanner().solve(d, p)  # type: ignore[arg-type]
+    res = NativePlanner().solve(d, p)
     assert res.status is PlanStatus.SOLVED_OPTIMALLY and res.cost == 1
 
 
@@ -259,7 +261,7 @@ def test_property_dropped_operators_never_apply_and_groups_hold(
         _check_sound(mp, d, p)
 
 
-def _shared(ipc_dir: Path, domain: str, problem: str) -> tuple[object, object]:
+def _shared(ipc_dir: Path, domain: str, problem: str) -> tuple[Domain, Problem]:
     folder = ipc_dir / domain
     dom = folder / "domain.pddl"
     if not dom.is_file():  # one domain file per problem (psr-small)
@@ -289,7 +291,7 @@ def test_depot_loses_the_operators_fast_downwards_translator_drops(ipc_dir: Path
     # dropping a crate onto itself (its preconditions are mutex) and then
     # lifting a crate off itself (no longer reachable).
     d, p = _shared(ipc_dir, "depot", "p03.pddl")
-    task = ground(d, p)  # type: ignore[arg-type]
+    task = ground(d, p)
     assert len(task.operators) == 336
     assert not any(
         op.action in ("drop", "lift") and op.args[1] == op.args[2] for op in task.operators
