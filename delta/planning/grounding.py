@@ -88,7 +88,6 @@ from delta.planning.task import (
     GroundTask,
     _new_ground_operator,
     _new_ground_operator_masked,
-    ids_of,
 )
 
 __all__ = ["GroundingStats", "clear_cache", "ground"]
@@ -1317,7 +1316,7 @@ def _without_mutex_preconditions(
     facts: Sequence[Atom],
     ops: list[GroundOperator],
     axioms: Sequence[GroundAxiom],
-    initial: int,
+    initial: Iterable[int],
 ) -> list[GroundOperator]:
     """``ops`` without the operators that no reachable state can apply.
 
@@ -1336,7 +1335,7 @@ def _without_mutex_preconditions(
         return ops
     gone = set(dropped)
     kept = [op for i, op in enumerate(ops) if i not in gone]
-    reach = relaxed_reachable(len(facts), ids_of(initial), kept, axioms)
+    reach = relaxed_reachable(len(facts), initial, kept, axioms)
     return [op for op, ok in zip(kept, reach, strict=True) if ok]
 
 
@@ -1414,7 +1413,9 @@ def ground(domain: Domain, problem: Problem) -> GroundTask:
     for i in itertools.chain(init_ids, initial_extra):
         initial |= 1 << i
     n_ops = len(ops)
-    ops = _without_mutex_preconditions(norm, g.facts, ops, axioms, initial)
+    ops = _without_mutex_preconditions(
+        norm, g.facts, ops, axioms, itertools.chain(init_ids, initial_extra)
+    )
     t3 = time.perf_counter()
     stats = GroundingStats(
         time=t3 - t0,

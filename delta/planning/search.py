@@ -513,16 +513,12 @@ def _flat(
     keeps = [~op.del_mask for op in ops]
     adds = [op.add_mask for op in ops]
     close: AxiomEvaluator | None = None
-    has_cond = any(op.cond_effects for op in ops)
     if task.axioms:
         close = AxiomEvaluator(task)
         init = close(init)
-        if not defer_axioms:
-            transition = _Transition(ops, keeps, adds, close)
-        elif has_cond:
-            transition = _Transition(ops, keeps, adds, None)
-    elif has_cond:
-        transition = _Transition(ops, keeps, adds, None)
+    step_close = None if defer_axioms else close
+    if step_close is not None or any(op.cond_effects for op in ops):
+        transition = _Transition(ops, keeps, adds, step_close)
     return (
         SuccessorGenerator(ops, useful).applicable,
         [op.cost for op in ops],

@@ -188,7 +188,8 @@ class GroundingStats:
     relaxed_reachable_actions: int
     """Action instances (per DNF clause) found by relaxed reachability, before pruning."""
     mutex_pruned_operators: int = 0
-    """Operators dropped because two of their preconditions are mutex (never both true)."""
+    """Operators dropped because no reachable state applies them: two of their preconditions
+    are mutex (never both true), or only such operators reach a precondition."""
 
 
 def is_artificial(op: GroundOperator) -> bool:
