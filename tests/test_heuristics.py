@@ -892,6 +892,22 @@ def test_precondition_order_follows_the_causal_graph(t: GroundTask) -> None:
     """Row order keys: predicates by strongly connected component of the causal
     graph, in topological order (sources first), then fact id; complements right
     after their fact."""
+    _check_causal_order(t)
+
+
+def test_precondition_order_with_many_predicates() -> None:
+    """More predicates than a native int has bits (the predicate sets are Python
+    ints): a chain of 150 one-fact predicates, with cycles every 10 links, against
+    networkx's components."""
+    n = 150
+    ops = [op(f"step{i}", (i,), (i + 1,), (i,)) for i in range(n - 1)]
+    ops += [op(f"back{i}", (i + 9,), (i,)) for i in range(0, n - 9, 10)]
+    t = task(n, (0,), (n - 1,), tuple(ops))
+    assert len({a.predicate for a in t.facts}) == n
+    _check_causal_order(t)
+
+
+def _check_causal_order(t: GroundTask) -> None:
     import networkx as nx
 
     from delta.planning.heuristics._relaxed import _precondition_keys

@@ -571,16 +571,19 @@ class _Transition:
 
 
 def _extract(
-    parents: dict[int, tuple[int, int]], goal_state: int, ops: Sequence[GroundOperator]
+    nodes: dict[int, tuple[int, int | float, int, int]],
+    goal_state: int,
+    ops: Sequence[GroundOperator],
 ) -> tuple[GroundOperator, ...]:
+    """The operators on the path to ``goal_state`` (nodes are ``(g, h, parent key, operator)``)."""
     path: list[GroundOperator] = []
     s = goal_state
     while True:
-        parent = parents[s]
-        if parent[1] < 0:
+        node = nodes[s]
+        if node[3] < 0:
             break
-        path.append(ops[parent[1]])
-        s = parent[0]
+        path.append(ops[node[3]])
+        s = node[2]
     path.reverse()
     return tuple(path)
 
@@ -700,11 +703,10 @@ def astar(
         return res
 
     # States are told apart on their necessary facts (the "key", ``s & rel``).
-    # key -> (g, h); key -> (parent key, operator index)
+    # key -> (g, h, parent key, operator index); h < 0: not evaluated yet.
     k0 = init & rel if canonical is None else canonical(init & rel)
     # g is an int (costs are ints); h may be any number (a user heuristic).
-    gh: dict[int, tuple[int, int | float]] = {k0: (0, h0)}
-    parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
+    nodes: dict[int, tuple[int, int | float, int, int]] = {k0: (0, h0, k0, -1)}
     closed: set[int] = set()
     # open list: (f, h) keys in a heap, a FIFO bucket of (g, real state, key) per key
     buckets: dict[tuple[int | float, int | float], _Fifo] = {(h0, h0): _Fifo((0, init, k0))}
@@ -722,7 +724,9 @@ def astar(
         if bucket.empty():
             heappop(keys)
             del buckets[key]
-        og, oh = gh[sk]
+        node = nodes[sk]
+        og = node[0]
+        oh = node[1]
         if og < g or sk in closed:
             continue
         if close_at_pop is not None:
@@ -731,7 +735,7 @@ def astar(
             # Deferred: evaluate now; expand only if the value keeps (f, h).
             oh = h_fn(s) if lmcut is None else lmcut(s)
             evaluated += 1
-            gh[sk] = (g, oh)
+            nodes[sk] = (g, oh, node[2], node[3])
             if oh == inf:
                 continue
             if oh != key[1] or g + oh != key[0]:
@@ -745,7 +749,7 @@ def astar(
         expanded += 1
         if (s & goal_mask) == goal_mask and not s & goal_neg:
             res.status = SearchStatus.SOLVED
-            res.operators = _extract(parents, sk, ops)
+            res.operators = _extract(nodes, sk, ops)
             res.cost = g
             break
         if expanded >= next_check:
@@ -767,35 +771,35 @@ def astar(
             tk = t & rel
             if canonical is not None:
                 tk = canonical(tk)
-            old = gh.get(tk)
+            old = nodes.get(tk)
             if old is None:
                 if lazy:
                     # Admissible: h(parent) <= cost + h*(child).
                     h = oh - costs[i]
                     if h < 0:
                         h = 0
-                    gh[tk] = (ng, -1)
+                    nodes[tk] = (ng, -1, sk, i)
                 else:
                     h = h_fn(t) if lmcut is None else lmcut(t)
                     evaluated += 1
-                    gh[tk] = (ng, h)
+                    nodes[tk] = (ng, h, sk, i)
                     if h == inf:
                         continue
             else:
-                og, h = old
+                og = old[0]
+                h = old[1]
                 if ng >= og or h == inf:
                     continue
                 if h < 0:
                     h = oh - costs[i]
                     if h < 0:
                         h = 0
-                    gh[tk] = (ng, -1)
+                    nodes[tk] = (ng, -1, sk, i)
                 else:
-                    gh[tk] = (ng, h)
+                    nodes[tk] = (ng, h, sk, i)
                 if tk in closed:
                     closed.discard(tk)
                     reopened += 1
-            parents[tk] = (sk, i)
             _push(buckets, keys, (ng + h, h), (ng, t, tk))
     else:
         res.message = "search space exhausted: no plan exists"
@@ -865,8 +869,8 @@ def gbfs(
         return res
     # States are told apart on their necessary facts, as in astar.
     k0 = init & rel
-    gvals: dict[int, int] = {k0: 0}
-    parents: dict[int, tuple[int, int]] = {k0: (k0, -1)}
+    # key -> (g, h, parent key, operator index), as in astar
+    nodes: dict[int, tuple[int, int | float, int, int]] = {k0: (0, h0, k0, -1)}
     counter = 0
     heap: list[tuple[int | float, int, int]] = [(h0, counter, init)]
     expanded = generated = 0
@@ -878,7 +882,7 @@ def gbfs(
         expanded += 1
         if (s & goal_mask) == goal_mask and not s & goal_neg:
             res.status = SearchStatus.SOLVED
-            res.operators = _extract(parents, sk, ops)
+            res.operators = _extract(nodes, sk, ops)
             res.cost = sum(op.cost for op in res.operators)
             break
         if expanded >= next_check:
@@ -887,7 +891,7 @@ def gbfs(
             if stop is not None:
                 res.status, res.message = stop
                 break
-        g = gvals[sk]
+        g = nodes[sk][0]
         app = applicable(s)
         if pruning is not None:
             app = pruning(s, app)
@@ -895,14 +899,13 @@ def gbfs(
             t = (s & keeps[i]) | adds[i] if transition is None else transition(s, i)
             generated += 1
             tk = t & rel
-            if tk in gvals:
+            if tk in nodes:
                 continue
-            gvals[tk] = g + costs[i]
             h = heuristic(t)
             evaluated += 1
+            nodes[tk] = (g + costs[i], h, sk, i)
             if h == inf:
                 continue
-            parents[tk] = (sk, i)
             counter += 1
             heappush(heap, (h, counter, t))
     else:

@@ -174,9 +174,13 @@ def _precondition_keys(task: GroundTask) -> list[int]:
             i = len(pred_id)
             pred_id[name] = i
         pred_of = append(pred_of, i)
-    k = len(pred_id)
+    k: i64 = len(pred_id)
     # succ[p]: the bitset of the predicates q with an arc p -> q.
     succ: list[int] = [0] * k
+    # The predicates an action reads or writes, listed once each (a stamp per
+    # action marks the ones listed), and the bitset of those it writes.
+    mark = vec[i64]([0] * k)
+    stamp: i64 = 0
     seen_actions: set[str] = set()
     ops: tuple[GroundOperator, ...] = task.operators
     for op in ops:
@@ -186,15 +190,21 @@ def _precondition_keys(task: GroundTask) -> list[int]:
         if action in seen_actions:
             continue
         seen_actions.add(action)
-        reads = _predicates(op.pre, pred_of) | _predicates(op.pre_neg, pred_of)
-        writes = _predicates(op.add, pred_of) | _predicates(op.delete, pred_of)
+        stamp += 1
+        touched: list[int] = []
+        writes = _list_predicates(op.add, pred_of, mark, stamp, touched)
+        writes |= _list_predicates(op.delete, pred_of, mark, stamp, touched)
+        _list_predicates(op.pre, pred_of, mark, stamp, touched)
+        _list_predicates(op.pre_neg, pred_of, mark, stamp, touched)
         ces: tuple[GroundConditionalEffect, ...] = op.cond_effects
         for ce in ces:
-            reads |= _predicates(ce.cond, pred_of) | _predicates(ce.cond_neg, pred_of)
-            writes |= _predicates(ce.add, pred_of) | _predicates(ce.delete, pred_of)
-        for a in state_facts(reads | writes):
+            writes |= _list_predicates(ce.add, pred_of, mark, stamp, touched)
+            writes |= _list_predicates(ce.delete, pred_of, mark, stamp, touched)
+            _list_predicates(ce.cond, pred_of, mark, stamp, touched)
+            _list_predicates(ce.cond_neg, pred_of, mark, stamp, touched)
+        for a in touched:
             succ[a] |= writes & ~(1 << a)
-    position = _scc_positions([state_facts(x) for x in succ])
+    position = _scc_positions(succ)
     keys = [0] * (2 * n)
     f: i64
     for f in range(n):
@@ -204,63 +214,99 @@ def _precondition_keys(task: GroundTask) -> list[int]:
     return keys
 
 
-def _predicates(ids: tuple[int, ...], pred_of: vec[i64]) -> int:
-    """The bitset of the predicates of the facts ``ids``."""
+def _list_predicates(
+    ids: tuple[int, ...], pred_of: vec[i64], mark: vec[i64], stamp: i64, out: list[int]
+) -> int:
+    """The bitset of the predicates of the facts ``ids``; appends those not yet marked with ``stamp`` to ``out``."""
     m = 0
+    p: i64
     for f in ids:
-        m |= 1 << pred_of[f]
+        p = pred_of[f]
+        bit: int = p  # a Python int: ``1 << p`` on an i64 would overflow past 62
+        m |= 1 << bit
+        if mark[p] != stamp:
+            mark[p] = stamp
+            out.append(p)
     return m
 
 
-def _scc_positions(succ: list[list[int]]) -> list[int]:
+def _scc_positions(succ: list[int]) -> list[int]:
     """Position of each node's strongly connected component in topological order, sources first.
 
-    Tarjan's algorithm with an explicit stack (it emits components sinks first).
+    ``succ[v]`` is the bitset of ``v``'s successors, visited in increasing
+    order.  Tarjan's algorithm with an explicit stack of ``(node, next
+    successor to try)`` in two native vectors (it emits components sinks first).
     """
-    k = len(succ)
-    index = [-1] * k
-    low = [0] * k
-    on_stack = [False] * k
-    stack: list[int] = []
-    comp_of = [-1] * k
-    n_comps = 0
-    counter = 0
+    k: i64 = len(succ)
+    index = vec[i64]([-1] * k)
+    low = vec[i64]([0] * k)
+    on_stack = vec[i64]([0] * k)
+    stack = vec[i64]([0] * k)
+    top: i64 = 0
+    work_v = vec[i64]([0] * k)
+    work_j = vec[i64]([0] * k)
+    depth: i64 = 0
+    comp_of = vec[i64]([-1] * k)
+    n_comps: i64 = 0
+    counter: i64 = 0
+    root: i64
+    v: i64
+    j: i64
+    w: i64
     for root in range(k):
         if index[root] >= 0:
             continue
-        work: list[tuple[int, int]] = [(root, 0)]
-        index[root] = low[root] = counter
+        index[root] = counter
+        low[root] = counter
         counter += 1
-        stack.append(root)
-        on_stack[root] = True
-        while work:
-            v, j = work[-1]
-            if j < len(succ[v]):
-                work[-1] = (v, j + 1)
-                w = succ[v][j]
+        stack[top] = root
+        top += 1
+        on_stack[root] = 1
+        work_v[0] = root
+        work_j[0] = 0
+        depth = 1
+        while depth:
+            v = work_v[depth - 1]
+            j = work_j[depth - 1]
+            # Python ints (there may be more than 63 predicates): mypyc would
+            # turn an int combined with an i64 into an i64.
+            shift: int = j
+            bits: int = succ[v] >> shift
+            if bits:
+                # the next successor: the lowest set bit at or above j
+                while not bits & 1:
+                    bits >>= 1
+                    j += 1
+                work_j[depth - 1] = j + 1
+                w = j
                 if index[w] < 0:
-                    index[w] = low[w] = counter
+                    index[w] = counter
+                    low[w] = counter
                     counter += 1
-                    stack.append(w)
-                    on_stack[w] = True
-                    work.append((w, 0))
+                    stack[top] = w
+                    top += 1
+                    on_stack[w] = 1
+                    work_v[depth] = w
+                    work_j[depth] = 0
+                    depth += 1
                 elif on_stack[w] and index[w] < low[v]:
                     low[v] = index[w]
                 continue
-            work.pop()
-            if work:
-                u = work[-1][0]
+            depth -= 1
+            if depth:
+                u = work_v[depth - 1]
                 if low[v] < low[u]:
                     low[u] = low[v]
             if low[v] == index[v]:
                 while True:
-                    w = stack.pop()
-                    on_stack[w] = False
+                    top -= 1
+                    w = stack[top]
+                    on_stack[w] = 0
                     comp_of[w] = n_comps
                     if w == v:
                         break
                 n_comps += 1
-    return [n_comps - 1 - c for c in comp_of]
+    return [n_comps - 1 - comp_of[x] for x in range(k)]
 
 
 class RelaxedTask:
