@@ -18,11 +18,19 @@ until the last jump), then totals and the targets.  Garbage is collected
 before each of our runs, so a collection owed to earlier work in this
 process is not charged to the run (collections the run causes are).
 
+A run that solves its task in under ``REPEAT_BELOW`` seconds (the whole run,
+peer process included) is repeated, each planner once per round in turn,
+until it has ``--repeat`` runs (default 5); the row keeps the median search
+and end-to-end times.  A sub-millisecond search varies by 20 % or more from
+one run to the next, which a single run would report as a change in the
+ratio.  Our run in chain order is never repeated: a repeat would find the
+caches of its own first run, not those of the previous sub-problem.
+
 Peers come from ``bash ../shared/tools/install-peers .peers`` (run from the
 repository root).  Usage::
 
     .venv/bin/python benchmarks/planner.py [--tasks SUBSTR ...] [--timeout 30]
-        [--peers .peers] [--json out.json] [--suites ipc,delta,full]
+        [--peers .peers] [--json out.json] [--suites ipc,delta,full] [--repeat 5]
 """
 
 from __future__ import annotations
@@ -38,14 +46,19 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
+from typing import TypeGuard
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 IPC = SHARED / "benchmarks" / "ipc"
 REFERENCE = SHARED / "reference" / "delta"
 FULL_LIMIT = 60.0
+REPEAT_BELOW = 1.0
+"""Runs that solve a task faster than this (seconds, whole run) are repeated."""
 
 
 @dataclass
@@ -60,6 +73,40 @@ class Run:
     eulj: int | None = None
     precise: bool = True
     """False when ``search_s`` comes from millisecond log stamps."""
+    runs: int = 1
+    """How many runs the times are the median of."""
+
+
+def _median_run(first: Run, again: list[Run]) -> Run:
+    """``first`` with the median search and total times of it and its repeats.
+
+    The repeats must agree with it on status and cost; a repeat that does not
+    is reported and the first run kept as it is.  Expansions are the first
+    run's: ours and Fast Downward's do not change between runs, pyperplan's
+    do (its sets of strings iterate in an order that depends on the
+    per-process hash seed, and so does its tie-breaking).
+    """
+    for r in again:
+        if (r.status, r.cost) != (first.status, first.cost):
+            print(
+                f"  warning: a repeat differs ({r.status}, cost {r.cost}; "
+                f"first run {first.status}, cost {first.cost}): first run kept",
+                file=sys.stderr,
+            )
+            return first
+    runs = [first, *again]
+    searches = [r.search_s for r in runs if r.search_s is not None]
+    totals = [r.total_s for r in runs if r.total_s is not None]
+    return Run(
+        first.status,
+        first.cost,
+        statistics.median(searches) if len(searches) == len(runs) else first.search_s,
+        statistics.median(totals) if len(totals) == len(runs) else first.total_s,
+        first.expanded,
+        first.eulj,
+        all(r.precise for r in runs),
+        len(runs),
+    )
 
 
 @dataclass
@@ -289,7 +336,7 @@ def _fmt(x: float | int | None, spec: str = ".3f") -> str:
     return format(x, spec)
 
 
-def _solved(r: Run | None) -> bool:
+def _solved(r: Run | None) -> TypeGuard[Run]:
     return r is not None and r.status.startswith("solved")
 
 
@@ -420,6 +467,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write all figures to this file")
     ap.add_argument("--suites", default="ipc,delta,full", help="comma list of ipc,delta,full")
     ap.add_argument("--no-pyperplan", action="store_true", help="skip pyperplan")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=5,
+        help=f"runs (median kept) for each planner that solves a task in under {REPEAT_BELOW} s",
+    )
     args = ap.parse_args(argv)
     if not SHARED.is_dir():
         print(f"shared data not found at {SHARED}", file=sys.stderr)
@@ -456,11 +509,21 @@ def main(argv: list[str] | None = None) -> int:
             if r.suite == "delta":
                 # in chain order: caches from the previous sub-problems, then cold
                 r.runs["ours_chain"] = run_ours(d, p, limit, cold=False)
-            r.runs["ours"] = run_ours(d, p, limit)
+            planners: dict[str, Callable[[], Run]] = {"ours": partial(run_ours, d, p, limit)}
             if have_fd:
-                r.runs["fd"] = run_fd(fd_bin, d, p, limit)
+                planners["fd"] = partial(run_fd, fd_bin, d, p, limit)
             if have_pp and r.suite != "full":
-                r.runs["pp"] = run_pyperplan(pp_bin, d, p, limit)
+                planners["pp"] = partial(run_pyperplan, pp_bin, d, p, limit)
+            first = {k: run() for k, run in planners.items()}
+            short = [
+                k for k, x in first.items() if _solved(x) and (x.total_s or 0.0) < REPEAT_BELOW
+            ]
+            again: dict[str, list[Run]] = {k: [] for k in short}
+            for _ in range(args.repeat - 1):
+                for k in short:  # each planner once per round, in turn
+                    again[k].append(planners[k]())
+            for k, x in first.items():
+                r.runs[k] = _median_run(x, again[k]) if k in again else x
         summary = report(rows)
     if args.json:
         args.json.write_text(
