@@ -217,7 +217,11 @@ def _precondition_keys(task: GroundTask) -> list[int]:
 def _list_predicates(
     ids: tuple[int, ...], pred_of: vec[i64], mark: vec[i64], stamp: i64, out: list[int]
 ) -> int:
-    """The bitset of the predicates of the facts ``ids``; appends those not yet marked with ``stamp`` to ``out``."""
+    """The bitset of the predicates of the facts ``ids``.
+
+    Each predicate not yet marked with ``stamp`` is marked and appended to
+    ``out``, so ``out`` lists an action's predicates once each.
+    """
     m = 0
     p: i64
     for f in ids:
