@@ -278,11 +278,8 @@ def _scc_positions(succ: list[int]) -> list[int]:
             bits: int = succ[v] >> shift
             if bits:
                 # the next successor: the lowest set bit at or above j
-                while not bits & 1:
-                    bits >>= 1
-                    j += 1
-                work_j[depth - 1] = j + 1
-                w = j
+                w = j + (bits & -bits).bit_length() - 1
+                work_j[depth - 1] = w + 1
                 if index[w] < 0:
                     index[w] = counter
                     low[w] = counter
