@@ -474,6 +474,8 @@ def main(argv: list[str] | None = None) -> int:
         help=f"runs (median kept) for each planner that solves a task in under {REPEAT_BELOW} s",
     )
     args = ap.parse_args(argv)
+    if args.repeat < 1:
+        ap.error(f"--repeat must be at least 1 (got {args.repeat})")
     if not SHARED.is_dir():
         print(f"shared data not found at {SHARED}", file=sys.stderr)
         return 1

@@ -58,3 +58,11 @@ def test_short_runs_are_repeated(tmp_path: Path) -> None:
     ours = row["runs"]["ours"]
     assert ours["status"] == "solved_optimally" and ours["cost"] == 11
     assert ours["runs"] == 3 and ours["search_s"] > 0
+
+
+def test_repeat_must_be_positive(capsys: pytest.CaptureFixture[str]) -> None:
+    bench = _bench()
+    with pytest.raises(SystemExit) as e:
+        bench.main(["--repeat", "0"])
+    assert e.value.code == 2
+    assert "--repeat must be at least 1 (got 0)" in capsys.readouterr().err
