@@ -18,6 +18,7 @@ from delta.llm import ScriptedBackend
 from delta.outcomes import Outcome
 from delta.pddl.writer import to_pddl
 from delta.planning.plan import Plan
+from delta.planning.planner import NativePlanner
 from delta.planning.validate import validate
 from delta.stages import AutoregressivePlanning, StageContext, check_stage
 
@@ -138,10 +139,18 @@ def test_llm_plus_p_hallucinated_object(inst) -> None:  # type: ignore[no-untype
 
 
 def test_llm_plus_p_planner_timeout(inst) -> None:  # type: ignore[no-untyped-def]
-    answer = to_pddl(inst.problem(prune=False))  # the whole house: too hard in 0.2 s
+    # The whole house needs about 2,700 expansions; a budget of 100 cuts the search
+    # off on any machine, fast or slow (a limit in seconds would not).
+    answer = to_pddl(inst.problem(prune=False))
     llm = ScriptedBackend({"problem_generation": answer})
-    result = llm_plus_p(llm, time_limit=0.2).run(task=inst)
+    planner = NativePlanner(node_limit=100)
+    result = llm_plus_p(llm, time_limit=None, planner=planner).run(task=inst)
     assert not result.ok and result.outcome is Outcome.PLANNER_TIMEOUT
+    partial = result.artifacts["autoregressive_planning_partial"]
+    (record,) = partial.planning_records
+    assert record.status == "memory_limit" and record.expanded == 100
+    assert "expansion limit of 100" in (result.error or "")
+    assert result.plan is None or len(result.plan) == 0
 
 
 # -- LLM-GenPlan -------------------------------------------------------------

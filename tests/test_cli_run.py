@@ -98,7 +98,9 @@ def test_json_output(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_compare_undecomposed_reports_a_timeout(capsys: pytest.CaptureFixture[str]) -> None:
-    argv = ("--scene", "cloverdale", "--task", "cleaning", "--compare-undecomposed")
+    # The undecomposed pc task needs over a million expansions: no machine solves it
+    # in 0.5 s (undecomposed cleaning needs 30,000 and a fast machine would).
+    argv = ("--scene", "cloverdale", "--task", "pc", "--compare-undecomposed")
     code, d = _json(capsys, *argv, "--time-limit", "0.5")
     assert code == 0  # the decomposed plan is what counts
     und = d["undecomposed"]

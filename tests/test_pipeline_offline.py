@@ -118,7 +118,8 @@ def test_undecomposed_optimum_is_compared() -> None:
 
 def test_undecomposed_timeout_is_reported_once() -> None:
     """A planner time-out without decomposition is an honest planner_timeout, paid once."""
-    inst = load(scene="cloverdale", task="cleaning")
+    # over a million expansions undecomposed: out of reach in 0.5 s on any machine
+    inst = load(scene="cloverdale", task="pc")
     result = Pipeline.offline(decompose=False, time_limit=0.5).run(task=inst)
     assert not result.ok and result.outcome is Outcome.PLANNER_TIMEOUT
     rec = result.trace.stage("autoregressive_planning")
