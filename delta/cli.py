@@ -18,7 +18,9 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 from collections.abc import Sequence
+from typing import TextIO
 
 from delta.errors import DeltaError, InputError, LLMError, LLMServiceError
 
@@ -32,6 +34,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("datasets", "datasets", "browse the built-in houses, domains and tasks"),
     ("eval", "eval", "run methods over domains x scenes x trials and record every trial"),
     ("report", "report", "write the tables (and plots) of an evaluation folder"),
+    ("reproduce", "reproduce", "recompute a table of the DELTA paper on the authors' release"),
     ("run", "run", "run the DELTA pipeline on a scene and a task and print the plan"),
 )
 
@@ -58,6 +61,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: TextIO | None = None,
+    line: str | None = None,
+) -> None:
+    """The warnings of delta's own data readers as one line each, without source lines."""
+    if _is_ours(category):
+        print(f"delta: warning: {message}", file=file or sys.stderr)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
+def _is_ours(category: type[Warning]) -> bool:
+    return getattr(category, "__module__", "").startswith("delta.")
+
+
+_default_showwarning = warnings.showwarning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``delta`` console script; returns the exit code."""
     parser = build_parser()
@@ -65,6 +90,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return EXIT_INPUT
+    previous = warnings.showwarning
+    warnings.showwarning = _show_warning
+    try:
+        return _dispatch(args)
+    finally:
+        warnings.showwarning = previous
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     try:
         code: int = args._run(args)
         return code

@@ -278,6 +278,49 @@ class Pipeline:
             planner=planner,
         )
 
+    @classmethod
+    def reference(
+        cls,
+        *,
+        planner: Any = None,
+        order: str = "search",
+        improve: bool = True,
+        time_limit: float | None = 60.0,
+        order_budget: int | None = None,
+        trial_budget: int | None = None,
+        improve_budget: int | None = None,
+        window_budget: int | None = None,
+    ) -> Pipeline:
+        """The task's own domain, problem and reference decomposition (no LLM).
+
+        For a dataset task, above all a :class:`~delta.datasets.ReleaseInstance`
+        of the DELTA authors' release: their domain, their problem (or the one
+        compiled from the scene graph where the release has none) and their
+        ``subgoal_pddl``, planned as an accumulating chain.  ``order="search"``
+        lets the planning stage choose the order of the sub-goals and
+        ``improve`` re-plans windows around the seams (see
+        :class:`~delta.stages.AutoregressivePlanning`); the budgets are node
+        counts (``None``: the defaults of :mod:`delta.planning.chain`; those of one
+        trial and one window grow with the sub-problems of the given chain).
+        """
+        from delta.planning import chain
+        from delta.stages import AutoregressivePlanning, BuiltinDomain, TaskDecomposition
+        from delta.stages.reference import TaskProblem
+
+        if order not in ("given", "search"):
+            raise PipelineError(f"unknown order {order!r}; expected 'given' or 'search'")
+        planning = AutoregressivePlanning(
+            time_limit=time_limit,
+            accumulate=True,
+            order="search" if order == "search" else "given",
+            improve=improve,
+            order_budget=chain.ORDER_BUDGET if order_budget is None else order_budget,
+            trial_budget=trial_budget,
+            improve_budget=chain.IMPROVE_BUDGET if improve_budget is None else improve_budget,
+            window_budget=window_budget,
+        )
+        return cls([BuiltinDomain(), TaskProblem(), TaskDecomposition(), planning], planner=planner)
+
     def replace(self, name: str, stage: Stage) -> Pipeline:
         """A copy with the stage in slot ``name`` replaced by ``stage``."""
         if name not in self.stage_names:

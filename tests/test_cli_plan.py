@@ -95,6 +95,60 @@ def test_plan_unsolvable_exit_10(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert json.loads(capsys.readouterr().out)["status"] == "unsolvable"
 
 
+def _files(tmp_path: Path, problem: str) -> tuple[str, str]:
+    d = tmp_path / "d.pddl"
+    p = tmp_path / "p.pddl"
+    d.write_text(DOMAIN)
+    p.write_text(problem)
+    return str(d), str(p)
+
+
+def test_plan_unsolvable_names_the_cause(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    d, p = _files(tmp_path, _problem(connected=False))
+    cause = (
+        "goal (at b0 r2) is unreachable: (connected ?from r2) is needed by move but is "
+        "neither true at the start nor added by any action [(at b0 r2) <- drop <- "
+        "(at-robot r2) <- move <- (connected ?from r2)]"
+    )
+    assert main(["plan", d, p, "--json"]) == 10
+    out = json.loads(capsys.readouterr().out)
+    assert out["unsolvable_because"] == [cause]
+    (record,) = out["unsolvable_causes"]
+    assert record["kind"] == "unreachable" and record["message"] == cause
+    assert record["missing"] == ["(connected ?from r2)"] and record["actions"] == ["move"]
+    assert record["preconditions"] == ["move: (connected ?from ?to)"]
+    assert main(["plan", d, p]) == 10
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.splitlines() == [
+        f"; no plan: unsolvable (the heuristic proves the initial state a dead end): {cause}"
+    ]
+
+
+def test_plan_unsolvable_lists_every_cause(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    problem = _problem(connected=False).replace("(:goal (and", "(:goal (and (connected r2 r2)")
+    assert main(["plan", *_files(tmp_path, problem)]) == 10
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 3 and lines[0].endswith("(and 1 more cause)")
+    # In the order of the goal.
+    assert lines[1] == (
+        "; because goal (connected r2 r2) is neither true at the start nor added by any action"
+    )
+    assert lines[2].startswith("; because goal (at b0 r2) is unreachable: (connected ?from r2)")
+
+
+def test_plan_solved_has_no_cause(
+    files: tuple[str, str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["plan", *files, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["unsolvable_because"] == [] and out["unsolvable_causes"] == []
+
+
 def test_plan_timeout_exit_12(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     d = tmp_path / "d.pddl"
     p = tmp_path / "p.pddl"

@@ -293,8 +293,12 @@ def test_wrong_value_types(tmp_path: Path) -> None:
         "rooms.a.items.x.affordance",
         "rooms.a.items.x.state",
     }
-    err = _error(tmp_path, {"rooms": {"a": {"itemz": {}}}})
-    assert err.first is not None and err.first.path == "rooms.a.itemz"
+    # an unknown key is kept and reported, never refused (with a hint for a typo)
+    with pytest.warns(
+        SceneGraphWarning, match=r"'itemz' \(did you mean 'items'\?\) \(at rooms.a.itemz\)"
+    ):
+        typo = load_scene({"rooms": {"a": {"itemz": {"x": {}}}}})
+    assert typo.rooms[0].attributes == {"itemz": {"x": {}}} and typo.rooms[0].items == []
     err = _error(
         tmp_path, {"format": "delta-scene", "name": "x", "rooms": [{"name": "a", "neighbors": "b"}]}
     )

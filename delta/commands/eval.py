@@ -10,7 +10,9 @@ trials are skipped, trials that failed for LLM-service reasons run again.
 truth with errors injected at ``--error-rate`` (seeded by ``--seed``); any
 other value is a litellm model string.  ``--error-rates 0,0.1,0.3`` and/or
 ``--repair-attempts 0,2`` make a robustness sweep.  ``--dry-run`` lists the
-trials and runs nothing.
+trials and runs nothing.  ``--data DIR`` evaluates on a folder laid out as
+the DELTA authors' release (its pairs with a ground truth and a scene graph;
+plans are judged against the authors' domain and problem).
 """
 
 from __future__ import annotations
@@ -66,6 +68,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--scenes",
         help="comma-separated scene names or scene files, also the DELTA authors' format "
         "(default: every scene a task applies to)",
+    )
+    parser.add_argument(
+        "--data",
+        metavar="DIR",
+        help="a folder laid out as the DELTA authors' release: its pairs instead of the "
+        "built-in dataset (--domains and --scenes select among them)",
     )
     parser.add_argument("--trials", type=int, default=1, help="trials per method x pair")
     parser.add_argument(
@@ -154,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
         failure_kinds=_names(args.failures),
         service_error_rate=args.service_error_rate,
         progress=None if args.quiet else sys.stderr,
+        data=args.data,
     )
     if args.dry_run:
         for s in result.trials:

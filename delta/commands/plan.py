@@ -1,9 +1,13 @@
 """Find a plan for a PDDL domain and problem.
 
 Prints the plan in IPC format, one ``(action args)`` a line, then
-``; cost = N``; with ``--json`` one JSON object instead.  Exit codes: 0 plan
-found, 2 bad input, 10 proven unsolvable, 12 a time or memory limit was
-reached, 13 the planner does not support a feature of the task.
+``; cost = N``; with ``--json`` one JSON object instead.  When the task is
+proven unsolvable, the cause is named (see :mod:`delta.planning.explain`):
+on stderr after ``; no plan: unsolvable``, and in the JSON as
+``"unsolvable_because"`` (one message per cause) and ``"unsolvable_causes"``
+(the same as records); both are empty lists for every other status.  Exit
+codes: 0 plan found, 2 bad input, 10 proven unsolvable, 12 a time or memory
+limit was reached, 13 the planner does not support a feature of the task.
 """
 
 from __future__ import annotations
@@ -76,11 +80,28 @@ def run(args: argparse.Namespace) -> int:
     )
     out = res.to_dict()
     out["time"] = res_times.to_dict()
+    explanation = None
+    if res.status is PlanStatus.UNSOLVABLE:
+        from delta.planning.explain import explain_unsolvable
+
+        explanation = explain_unsolvable(domain, problem, expanded=res.expanded)
+    out["unsolvable_because"] = explanation.because if explanation is not None else []
+    out["unsolvable_causes"] = (
+        [c.to_dict() for c in explanation.causes] if explanation is not None else []
+    )
     if args.json:
         print(json.dumps(out))
     elif res.plan is not None:
         sys.stdout.write(res.plan.to_text())
     else:
         msg = res.message or res.status.value
-        print(f"; no plan: {res.status.value} ({msg})", file=sys.stderr)
+        line = f"; no plan: {res.status.value} ({msg})"
+        if explanation is not None:
+            line += f": {explanation.summary()}"
+        print(line, file=sys.stderr)
+        if explanation is not None and len(explanation.because) > 1:
+            for cause in explanation.causes:
+                print(f"; because {cause.message}", file=sys.stderr)
+            if explanation.omitted:
+                print(f"; {explanation.because[-1]}", file=sys.stderr)
     return _exit_code(res.status)

@@ -37,6 +37,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", required=True, help="scene name or scene JSON file")
     parser.add_argument("--task", required=True, help="task name or task JSON file")
     parser.add_argument(
+        "--data",
+        default=None,
+        metavar="DIR",
+        help="a folder laid out as the DELTA authors' release (domains/, problems/, scenes/, "
+        "tasks/); --scene and --task then name one of its pairs",
+    )
+    parser.add_argument(
         "--domain",
         default=None,
         metavar="SPEC",
@@ -79,6 +86,20 @@ def _load_instance(args: argparse.Namespace) -> Any:
     from delta import datasets
     from delta.scene import load_scene
 
+    if args.data is not None:
+        if args.domain is not None:
+            raise DatasetError(
+                diagnostics=[
+                    Diagnostic(
+                        "--domain cannot be combined with --data (the release has its domains)",
+                        text=args.domain,
+                    )
+                ]
+            )
+        release = datasets.Release(args.data)
+        inst = release.instance(args.scene, args.task)
+        inst.subgoals  # noqa: B018 - read the sub-goals now: a bad one is bad input (exit 2)
+        return inst
     if args.domain is not None:
         datasets.register_domain(args.domain)
     task: str = args.task
@@ -147,6 +168,9 @@ def _pipeline(args: argparse.Namespace) -> Any:
             ]
         )
     if args.model is None:
+        if args.data is not None:
+            # the release's own problem and sub-goals, ordered and improved (Table III's plans)
+            return Pipeline.reference(time_limit=args.time_limit)
         return Pipeline.offline(time_limit=args.time_limit)
     model: str = args.model
     if model.startswith("scripted:"):
@@ -192,6 +216,17 @@ def _summary(result: Any) -> dict[str, Any]:
     cost = getattr(validation, "cost", None) if validation is not None else None
     if cost is None and plan is not None:
         cost = plan.cost
+    # Why, when the run ended unsolvable (empty lists otherwise): the planning stage's
+    # explanation of the sub-problem that failed, or the failed stage's error.
+    because: list[str] = []
+    causes: list[dict[str, Any]] = []
+    if result.outcome is Outcome.UNSOLVABLE:
+        explanation = _partial(result, "unsolvable")
+        if explanation is not None:
+            because = explanation.because
+            causes = [c.to_dict() for c in explanation.causes]
+        elif result.error:
+            because = [result.error]
     return {
         "status": result.outcome.value,
         "plan": plan.to_strings() if plan is not None else None,
@@ -204,6 +239,8 @@ def _summary(result: Any) -> dict[str, Any]:
         "failed_stage": result.failed_stage,
         "check": failed.check if failed is not None else None,
         "error": result.error,
+        "unsolvable_because": because,
+        "unsolvable_causes": causes,
     }
 
 
@@ -260,9 +297,15 @@ def run(args: argparse.Namespace) -> int:
     inst = _load_instance(args)
     pipeline = _pipeline(args)
     mode = "offline" if args.model is None else f"model {args.model}"
+    release = args.data is not None
+    scene_name = inst.scene_name if release else inst.scene.name
+    if release and args.model is not None and inst.scene is None:
+        inst.require_scene()  # the LLM stages need the scene graph: exit 2 naming the file
     if not args.json:
-        print(f"delta run: task {inst.task.name} on scene {inst.scene.name} ({mode})", flush=True)
+        print(f"delta run: task {inst.task.name} on scene {scene_name} ({mode})", flush=True)
         print(f"goal: {inst.goal_nl}", flush=True)
+        if release:
+            print(_problem_line(inst, args.model is not None), flush=True)
     result = pipeline.run(
         task=inst,
         run_dir=args.out,
@@ -272,15 +315,89 @@ def run(args: argparse.Namespace) -> int:
     summary["stages"] = [_stage_dict(r) for r in result.trace.stages]
     summary["run_dir"] = str(result.run_dir) if result.run_dir is not None else None
     summary["tokens"] = result.trace.tokens
+    if release:
+        summary.update(_release_summary(inst, result, llm=args.model is not None))
     if args.compare_undecomposed:
         summary["undecomposed"] = _undecomposed(result, args.time_limit)
     if args.json:
         print(json.dumps(summary, default=str))
     else:
         _print_text(summary)
+        if release:
+            _print_release(summary)
     if result.outcome is Outcome.LLM_ERROR:
         return EXIT_LLM
     return EXIT_OK if result.ok and result.valid else EXIT_NO_PLAN
+
+
+def _problem_line(inst: Any, llm: bool) -> str:
+    if llm:
+        return "problem: written by the LLM from the scene graph (checked against the authors')"
+    if inst.problem_source == "release":
+        return f"problem: the authors' ({inst.pair.problem_file})"
+    return (
+        f"problem: compiled from the scene graph ({inst.pair.scene_file}) with the task's goal "
+        f"and item_keep (the release has no problems/{inst.scene_name}_{inst.task.name}_problem.pddl)"
+    )
+
+
+def _release_summary(inst: Any, result: Any, *, llm: bool) -> dict[str, Any]:
+    """What a run on the authors' release adds: the problem's source, GT, decomposition."""
+    out: dict[str, Any] = {
+        "data": str(inst.release.root),
+        "scene": inst.scene_name,
+        "task": inst.task.name,
+        "problem_source": "llm" if llm else inst.problem_source,
+        "gt_length": inst.gt_length,
+        "paper_length": (inst.paper or {}).get("paper_length"),
+    }
+    a = result.artifacts
+    part = a.get("autoregressive_planning_partial")
+
+    def get(key: str) -> Any:
+        return a[key] if key in a else getattr(part, key, None)
+
+    out["decomposition"] = get("decomposition")
+    out["given_cost"] = get("given_cost")
+    out["chain_expanded"] = get("chain_expanded")
+    out["search_expanded"] = get("search_expanded")
+    out["improve_expanded"] = get("improve_expanded")
+    out["order"] = [k + 1 for k in (get("order") or [])]
+    out["notes"] = list(get("notes") or []) + list(inst.notes)
+    if llm and result.plan is not None:
+        # The LLM wrote its own domain and problem: check the plan against the authors' too.
+        from delta.planning.validate import validate
+
+        ref = inst.problem()
+        try:
+            report = validate(inst.domain, ref, result.plan)
+            out["reference_valid"] = report.valid
+            out["reference_message"] = report.message
+        except Exception as e:  # a plan in the LLM's own vocabulary may not even parse there
+            out["reference_valid"] = False
+            out["reference_message"] = str(e)
+    return out
+
+
+def _print_release(summary: dict[str, Any]) -> None:
+    decomposition = summary.get("decomposition")
+    if decomposition is not None:
+        given = summary.get("given_cost")
+        line = f"decomposition: {decomposition}"
+        if decomposition != "given" and given is not None:
+            line += f" (the authors' order gives {given:g})"
+        print(line)
+    for note in summary.get("notes", []):
+        print(f"  {note}")
+    gt, paper = summary.get("gt_length"), summary.get("paper_length")
+    if gt is not None:
+        print(
+            f"ground truth (gt_cost): {gt}"
+            + (f", the paper's DELTA: {paper}" if paper is not None else "")
+        )
+    if "reference_valid" in summary:
+        verdict = "valid" if summary["reference_valid"] else "NOT valid"
+        print(f"against the authors' domain and problem: {verdict} {summary['reference_message']}")
 
 
 def _print_text(summary: dict[str, Any]) -> None:
@@ -293,6 +410,10 @@ def _print_text(summary: dict[str, Any]) -> None:
             f"{summary['error']}",
             file=sys.stderr,
         )
+    if summary.get("unsolvable_because"):
+        print("unsolvable because:")
+        for reason in summary["unsolvable_because"]:
+            print(f"  - {reason}")
     und = summary.get("undecomposed")
     if und is not None:
         if und["status"] == "not_run":

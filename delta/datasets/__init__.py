@@ -11,7 +11,10 @@ scene that has the items it needs::
     inst.goal_nl, inst.goal_pddl, inst.subgoals, inst.relevant_items
     problem = inst.problem()          # pruned scene -> PDDL problem
 
-See ``docs/datasets.md``.
+The DELTA authors' release (their scenes, task files, domains and problems)
+reads with :class:`Release`: ``Release("../shared/reference/delta")``.
+
+See ``docs/datasets.md`` and ``docs/release.md``.
 """
 
 from __future__ import annotations
@@ -20,15 +23,28 @@ import os
 
 from delta.datasets.models import DomainSpec, GoalSpec, SubGoalSpec, Task, TaskInstance
 from delta.datasets.registry import DATA_DIR, Registry
+from delta.datasets.release import (
+    DatasetWarning,
+    Release,
+    ReleaseInstance,
+    ReleasePair,
+    ReleaseTask,
+    release_mapping,
+)
 from delta.pddl.model import Domain
 from delta.scene import SceneGraph
 from delta.subgoals import SubGoal, SubGoalSequence
 
 __all__ = [
     "DATA_DIR",
+    "DatasetWarning",
     "DomainSpec",
     "GoalSpec",
     "Registry",
+    "Release",
+    "ReleaseInstance",
+    "ReleasePair",
+    "ReleaseTask",
     "SubGoal",
     "SubGoalSequence",
     "SubGoalSpec",
@@ -46,6 +62,7 @@ __all__ = [
     "register_domain",
     "register_scene",
     "register_task",
+    "release_mapping",
     "scenes_for",
 ]
 

@@ -59,6 +59,7 @@ __all__ = [
     "TrialSpec",
     "build_pipeline",
     "compute_optimal",
+    "load_instance",
     "method_label",
     "plan_trials",
     "run_experiment",
@@ -106,6 +107,9 @@ class TrialSpec:
     repair_attempts: int | None = None
     """``None``: the method's own default."""
     run_dir: str = ""
+    data: str = ""
+    """A folder laid out as the DELTA authors' release the pair comes from (``""``:
+    the built-in and registered dataset)."""
 
     @property
     def key(self) -> tuple[str, str, str, int]:
@@ -260,6 +264,64 @@ def _resolve_task(source: str) -> str:
     return source
 
 
+_RELEASES: dict[str, Any] = {}
+_RELEASES_LOCK = threading.Lock()
+
+
+def _release(data: str) -> Any:
+    """The :class:`~delta.datasets.Release` of a folder (one per process)."""
+    from delta.datasets import Release
+
+    with _RELEASES_LOCK:
+        if data not in _RELEASES:
+            _RELEASES[data] = Release(data)
+        return _RELEASES[data]
+
+
+def load_instance(task_source: str, scene_source: str, data: str = "") -> Any:
+    """The task instance of a trial: from the authors' release when ``data`` names one."""
+    if data:
+        return _release(data).instance(scene_source, task_source)
+    from delta import datasets
+
+    return datasets.load(scene=scene_source, task=_resolve_task(task_source))
+
+
+def _release_pairs(
+    data: str, domains: Sequence[str] | None, scenes: Sequence[str] | None
+) -> list[tuple[str, str, str, str]]:
+    """The release's pairs with a ground truth, its scene graph and domain."""
+    import warnings
+
+    release = _release(data)
+    names = [release.resolve_task(d) for d in domains] if domains else None
+    out: list[tuple[str, str, str, str]] = []
+    for pair in release.pairs(names):
+        if scenes and pair.scene not in scenes:
+            continue
+        if pair.missing or pair.scene_file is None:
+            lacks = list(pair.missing) or [f"scenes/{pair.scene}.json"]
+            warnings.warn(
+                f"{release.root}: {pair.scene}/{pair.task} is left out: the release has no "
+                + " and no ".join(lacks),
+                stacklevel=2,
+            )
+            continue
+        out.append((pair.task, pair.task, pair.scene, pair.scene))
+    if not out:
+        raise InputError(
+            diagnostics=[
+                Diagnostic(
+                    "no pair of the release has its scene graph and domain",
+                    file=str(release.root),
+                    text=", ".join([*(domains or []), *(scenes or [])]),
+                    expected="tasks and scenes of the release (see `delta datasets --data DIR`)",
+                )
+            ]
+        )
+    return out
+
+
 def _scene_label(source: str) -> str:
     from delta import datasets
 
@@ -309,6 +371,7 @@ def plan_trials(
     repair_attempts: Sequence[int | None] = (None,),
     out: str | Path = ".",
     limit: int | None = None,
+    data: str | Path | None = None,
 ) -> list[TrialSpec]:
     """Every trial of the experiment, in a stable order (see :func:`run_experiment`)."""
     from delta.baselines import BASELINES
@@ -331,7 +394,7 @@ def plan_trials(
                 diagnostics=[Diagnostic("error rate out of range", text=str(r), expected="0..1")]
             )
     sweep = len(error_rates) > 1 or len(repair_attempts) > 1
-    pairs = _pairs(domains, scenes)
+    pairs = _release_pairs(str(data), domains, scenes) if data else _pairs(domains, scenes)
     base = Path(out)
     specs: list[TrialSpec] = []
     for rate in error_rates:
@@ -353,6 +416,7 @@ def plan_trials(
                                 error_rate=rate,
                                 repair_attempts=rep,
                                 run_dir=str(run_dir),
+                                data=str(data) if data else "",
                             )
                         )
     return specs[:limit] if limit is not None else specs
@@ -363,7 +427,11 @@ def plan_trials(
 
 
 def compute_optimal(
-    task: str, scene_source: str, time_limit: float | None, planner: Any = None
+    task: str,
+    scene_source: str,
+    time_limit: float | None,
+    planner: Any = None,
+    data: str = "",
 ) -> dict[str, Any]:
     """The optimal undecomposed plan of ``task`` on the scene (its pruned problem).
 
@@ -373,10 +441,9 @@ def compute_optimal(
     (the plan of the reference sub-goal chain, computed when there is no
     optimal plan) is what the simulated LLM answers plan prompts with then.
     """
-    from delta import datasets
     from delta.planning import NativePlanner
 
-    inst = datasets.load(scene=scene_source, task=_resolve_task(task))
+    inst = load_instance(task, scene_source, data)
     t0 = time.perf_counter()
     if time_limit is not None and time_limit <= 0:
         return {"length": None, "status": "skipped", "expanded": None, "seconds": 0.0,
@@ -554,6 +621,13 @@ def _planning_stats(artifacts: Mapping[str, Any]) -> tuple[float | None, int | N
     return None, None, 0
 
 
+def _unsolvable_because(artifacts: Mapping[str, Any]) -> list[str]:
+    """Why the sub-problem the planning stage failed on has no plan (``[]`` if not known)."""
+    partial = artifacts.get("autoregressive_planning_partial")
+    explanation = getattr(partial, "unsolvable", None)
+    return list(explanation.because) if explanation is not None else []
+
+
 def _artifact_paths(run_dir: Path, base: Path | None) -> dict[str, str]:
     out: dict[str, str] = {}
     for name in ("domain.pddl", "problem.pddl", "plan.txt", "trace.json", "transcript.jsonl"):
@@ -582,12 +656,11 @@ def run_trial(
     also validated against the ground truth (the problem of the whole
     scene); an invalid one makes the outcome ``invalid_plan``.
     """
-    from delta import datasets
     from delta.baselines import final_plan
     from delta.planning.validate import validate
 
     t0 = time.perf_counter()
-    inst = datasets.load(scene=spec.scene_source, task=_resolve_task(spec.task_source))
+    inst = load_instance(spec.task_source, spec.scene_source, spec.data)
     record: dict[str, Any] = {
         "method": spec.method,
         "base_method": spec.base_method,
@@ -640,7 +713,11 @@ def run_trial(
     failed = result.failed_stage
     plan, validation = final_plan(result)
     if result.ok and spec.base_method in DELTA_METHODS and plan is not None:
-        truth = validate(inst.domain, inst.problem(prune=False), plan)
+        # the ground truth: the authors' problem for a release pair, else the whole scene
+        reference = getattr(inst, "reference_problem", None)
+        truth = validate(
+            inst.domain, reference if reference is not None else inst.problem(prune=False), plan
+        )
         record["ground_truth_valid"] = truth.valid
         if not truth.valid:
             outcome, failed = Outcome.INVALID_PLAN, "ground_truth_validation"
@@ -664,6 +741,9 @@ def run_trial(
         stages=stages,
         failed_stage=failed,
         error=error,
+        unsolvable_because=_unsolvable_because(result.artifacts)
+        if outcome is Outcome.UNSOLVABLE
+        else [],
         seconds=time.perf_counter() - t0,
         run_dir=str(run_dir.relative_to(base_dir) if run_dir and base_dir else run_dir or ""),
         artifacts=_artifact_paths(run_dir, base_dir) if run_dir else {},
@@ -747,6 +827,7 @@ def run_experiment(
     llm: Any = None,
     planner: Any = None,
     progress: IO[str] | bool | None = None,
+    data: str | Path | None = None,
 ) -> ExperimentResult:
     """Run (or, with ``dry_run``, list) the trials of an experiment.
 
@@ -761,6 +842,11 @@ def run_experiment(
     A list of error rates and/or of ``repair_attempts`` values makes a
     robustness sweep: every combination runs, and the method labels in the
     records carry the point (``delta@err0.3-rep2``).
+
+    ``data`` names a folder laid out as the DELTA authors' release: the
+    pairs are then its (scene, task) pairs with a ground truth and a scene
+    graph (``domains`` and ``scenes`` select among them), each planned and
+    judged against the authors' domain and problem.
 
     Records go to ``out/results.jsonl``; ``resume`` continues an earlier run
     in ``out``.  ``executor`` runs the trials (default: a thread pool of
@@ -779,6 +865,7 @@ def run_experiment(
         repair_attempts=repairs,
         out=base if base is not None else Path("."),
         limit=limit,
+        data=data,
     )
     if dry_run:
         return ExperimentResult(out=base, trials=specs)
@@ -850,6 +937,7 @@ def run_experiment(
             "seed": seed,
             "time_limit": time_limit,
             "trial_count": len(specs),
+            "data": str(data) if data else None,
         },
     )
     return result
@@ -881,13 +969,13 @@ def _optimal_table(
     path = base / "optimal.json"
     table = _read_optimal(path)
     limit = optimal_time_limit if optimal_time_limit is not None else time_limit
-    wanted: dict[str, tuple[str, str]] = {}
+    wanted: dict[str, tuple[str, str, str]] = {}
     for s in specs:
-        wanted.setdefault(f"{s.domain}/{s.scene}", (s.task_source, s.scene_source))
+        wanted.setdefault(f"{s.domain}/{s.scene}", (s.task_source, s.scene_source, s.data))
     missing = {k: v for k, v in wanted.items() if _stale(table.get(k), limit)}
     futures = {
-        pool.submit(compute_optimal, tsrc, ssrc, limit, planner): key
-        for key, (tsrc, ssrc) in missing.items()
+        pool.submit(compute_optimal, tsrc, ssrc, limit, planner, data): key
+        for key, (tsrc, ssrc, data) in missing.items()
     }
     for fut in futures:
         table[futures[fut]] = fut.result()

@@ -5,8 +5,14 @@ from delta.planning.task import GroundingStats
 
 __all__ = ["GroundingStats", "ground"]
 
-# Search and planners (``plan()`` lives in delta.planning.planner: the name
-# ``delta.planning.plan`` is the Plan module).
+# Search, planners and why a task has no plan (``plan()`` lives in delta.planning.planner:
+# the name ``delta.planning.plan`` is the Plan module).
+from delta.planning.explain import (
+    CauseKind,
+    UnsolvableCause,
+    UnsolvableExplanation,
+    explain_unsolvable,
+)
 from delta.planning.fast_downward import FastDownwardPlanner
 from delta.planning.planner import (
     NativePlanner,
@@ -22,6 +28,7 @@ from delta.planning.planner import (
 from delta.planning.search import SearchResult, SearchStatus, astar, gbfs
 
 __all__ += [
+    "CauseKind",
     "FastDownwardPlanner",
     "NativePlanner",
     "PlanResult",
@@ -30,9 +37,12 @@ __all__ += [
     "Planner",
     "SearchResult",
     "SearchStatus",
+    "UnsolvableCause",
+    "UnsolvableExplanation",
     "astar",
     "available_planners",
     "check_planner",
+    "explain_unsolvable",
     "gbfs",
     "get_planner",
     "register_planner",

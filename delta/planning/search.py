@@ -75,6 +75,8 @@ class SearchStatus(enum.Enum):
     """The time limit was reached."""
     MEMORY_LIMIT = "memory_limit"
     """The memory or expansion limit was reached."""
+    BOUND = "bound"
+    """A* with a cost bound proved that no plan costs less than the bound."""
 
 
 def is_artificial(op: GroundOperator) -> bool:
@@ -645,6 +647,7 @@ def astar(
     pruning: Pruning | None = None,
     canonical: Callable[[int], int] | None = None,
     lazy: bool = True,
+    cost_bound: int | float | None = None,
 ) -> SearchResult:
     """A* search for an optimal plan of ``task`` (optimal if ``heuristic`` is admissible).
 
@@ -671,6 +674,10 @@ def astar(
     and with a consistent heuristic so are the expansions before the last
     ``f``-layer; what changes is that the states generated in the last layer
     and never reached are never evaluated.
+
+    ``cost_bound`` asks only for plans cheaper than it: the search stops with
+    ``BOUND`` as soon as the smallest ``f`` left reaches the bound (with an
+    admissible heuristic no plan below the bound exists then).
     """
     h_fn: Heuristic = heuristic if heuristic is not None else _zero
     # LM-cut is called directly (a native call) rather than as any callable.
@@ -694,6 +701,7 @@ def astar(
     goal_mask: int = task.goal_mask
     goal_neg: int = task.goal_neg_mask
     inf = math.inf
+    bound: int | float = inf if cost_bound is None else cost_bound
 
     h0 = h_fn(init) if lmcut is None else lmcut(init)
     res = SearchResult(SearchStatus.UNSOLVABLE, initial_h=h0, evaluated=1, algorithm="astar")
@@ -741,8 +749,12 @@ def astar(
             if oh != key[1] or g + oh != key[0]:
                 _push(buckets, keys, (g + oh, oh), (g, s, sk))
                 continue
-        closed.add(sk)
         f = key[0]
+        if f >= bound:
+            res.status = SearchStatus.BOUND
+            res.message = f"no plan costs less than {bound}"
+            break
+        closed.add(sk)
         if f > last_jump_f:
             last_jump_f = f
             last_jump_expanded = expanded

@@ -9,10 +9,13 @@ derives from accessibility, affordances, states and kinds.
 
 from __future__ import annotations
 
+import warnings
+
 from delta.errors import Diagnostic, SceneGraphError
 from delta.pddl.model import And, Atom, Domain, Formula, ObjectDecl, Problem
 from delta.scene.mapping import AttributeMapping
-from delta.scene.model import SceneGraph
+from delta.scene.model import SceneGraph, SceneGraphWarning
+from delta.scene.vocabulary import canonical_agent_state
 
 __all__ = ["compile_facts", "compile_objects", "compile_problem"]
 
@@ -83,10 +86,10 @@ def compile_facts(
     agent = scene.agent
     if agent is not None:
         add(mapping.agent_at, agent.name, agent.position)
-        if agent.state is not None:
-            for st in (s.strip() for s in agent.state.split(",")):
-                if st:
-                    add(mapping.agent_states.get(st), agent.name)
+        # states in canonical words, with the defaults of unmentioned aspects (free hand)
+        table = {canonical_agent_state(k)[0]: v for k, v in mapping.agent_states.items()}
+        for st in agent.states:
+            add(table.get(st), agent.name)
         for h in agent.holding:
             add(mapping.agent_holding, agent.name, h)
         if agent.holding:
@@ -95,27 +98,48 @@ def compile_facts(
         for st in r.states:
             add(mapping.room_states.get(st), r.name)
     held = set(agent.holding) if agent is not None else set()
+    unmapped: dict[str, list[str]] = {}
     for it, loc in scene.iter_items():
         if it.name not in held:
             if not loc.containers:
                 add(mapping.item_at, it.name, loc.room)
             else:
-                add(mapping.contents.get(it.relation), it.name, loc.containers[-1])
-                if mapping.contained_item_at:
+                pred = mapping.contents.get(it.relation)
+                if pred is not None and (declared is None or pred.lower() in declared):
+                    add(pred, it.name, loc.containers[-1])
+                    if mapping.contained_item_at:
+                        add(mapping.item_at, it.name, loc.room)
+                elif it.relation in mapping.contents and pred is None:
+                    pass  # the mapping says: no fact for this relation
+                else:
+                    # No predicate for the relation: the item is where its container is.
                     add(mapping.item_at, it.name, loc.room)
+                    unmapped.setdefault(it.relation, []).append(it.name)
         kind = it.category
+        excluded = {p.lower() for p in mapping.kind_exclude.get(kind, ())}
+        attrs: list[tuple[str | None, bool]] = []
         if kind in mapping.kinds:
-            add(mapping.kinds[kind], it.name)
+            attrs.append((mapping.kinds[kind], False))
         elif mapping.kind_template is not None:
-            add(mapping.kind_template.format(kind=kind), it.name, templated=True)
+            attrs.append((mapping.kind_template.format(kind=kind), True))
+        if it.accessible:
+            attrs.append((mapping.accessible, False))
+        attrs += [(mapping.lookup(mapping.affordances, kind, af), False) for af in it.affordances]
+        attrs += [(mapping.lookup(mapping.states, kind, st), False) for st in it.states]
+        for pred, templated in attrs:
+            if pred is not None and pred.lower() not in excluded:
+                add(pred, it.name, templated=templated)
         for pred in mapping.kind_facts.get(kind, ()):
             add(pred, it.name)
-        if it.accessible:
-            add(mapping.accessible, it.name)
-        for af in it.affordances:
-            add(mapping.lookup(mapping.affordances, kind, af), it.name)
-        for st in it.states:
-            add(mapping.lookup(mapping.states, kind, st), it.name)
+    for rel, names in unmapped.items():
+        shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+        warnings.warn(
+            f"no predicate for the relation {rel!r} of contained items"
+            + (f" in domain {domain.name!r}" if domain is not None else "")
+            + f": {shown} placed in their containers' rooms with {mapping.item_at!r}",
+            SceneGraphWarning,
+            stacklevel=3,
+        )
     agent_name = agent.name if agent is not None else "robot"
     for text in mapping.extra_init:
         atom = _parse_atom(text.replace("{agent}", agent_name))

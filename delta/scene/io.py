@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
@@ -34,7 +35,8 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import ValidationError
 
 from delta.errors import Diagnostic, SceneGraphError
-from delta.scene.model import FORMAT, Item, SceneGraph
+from delta.scene.model import FORMAT, Item, SceneGraph, SceneGraphWarning
+from delta.scene.vocabulary import aspect_state, canonical_agent_state, vocabulary
 
 if TYPE_CHECKING:
     from importlib.abc import Traversable
@@ -49,10 +51,15 @@ __all__ = [
     "to_prompt_text",
 ]
 
-_ROOM_KEYS = {"items", "neighbor", "floor", "state"}
-_ITEM_KEYS = {"accessible", "affordance", "state", "content", "kind", "relation"}
-_AGENT_KEYS = {"position", "state", "name", "holding"}
-_TOP_KEYS = {"name", "rooms", "agent", "floors", "human", "humans"}
+_TOP_KEYS = {"name", "rooms", "agent", "floors", "human", "humans", "format", "version"}
+
+
+def _all_aliases() -> set[str]:
+    voc = vocabulary()
+    return {k for keys in voc.keys.values() for k in keys} | {"accessible", "kind", "floor"}
+
+
+_ALIASES = _all_aliases()
 
 
 # ---------------------------------------------------------------------- loading
@@ -175,12 +182,21 @@ def _tname(v: Any) -> str:
 
 
 class _Reader:
-    """Reads the authors' format, collecting typed diagnostics with key paths."""
+    """Reads the authors' format, collecting typed diagnostics with key paths.
+
+    Errors (a value of the wrong type, a missing position) go to
+    :attr:`diags`; keys and values the format does not define are kept (as
+    attributes, or as written) and reported in :attr:`notes`, grouped by
+    what they are, so that a building with a thousand items says it once.
+    """
 
     def __init__(self, file: str | None) -> None:
         self.file = file
         self.diags: list[Diagnostic] = []
         self.paths: dict[tuple[Any, ...], str] = {}
+        # (what, key) -> (count, first path)
+        self._unknown: dict[tuple[str, str], list[Any]] = {}
+        self.notes: list[str] = []
 
     def err(
         self, msg: str, path: str, *, text: str | None = None, expected: str | None = None
@@ -200,15 +216,51 @@ class _Reader:
             )
         return ok
 
-    def unknown_keys(self, obj: Mapping[str, Any], allowed: set[str], path: str) -> None:
-        for k in obj:
-            if k not in allowed:
-                self.err(
-                    f"unknown key {k!r}",
-                    f"{path}.{k}" if path else str(k),
-                    text=str(k),
-                    expected="one of " + ", ".join(sorted(allowed)),
+    def unknown(self, what: str, key: str, path: str, known: set[str] | None = None) -> None:
+        """Record a key (or value) the format does not define, kept as an attribute.
+
+        ``known`` are the keys that would have been understood there (for a
+        did-you-mean hint).
+        """
+        entry = self._unknown.setdefault((what, key), [0, path, known or set()])
+        entry[0] += 1
+
+    def attributes(
+        self, obj: Mapping[str, Any], known: set[str], path: str, what: str
+    ) -> dict[str, Any]:
+        """The keys of ``obj`` that are not in ``known``, each recorded as unknown."""
+        out: dict[str, Any] = {}
+        for k, v in obj.items():
+            if k not in known:
+                self.unknown(
+                    f"{what} key", str(k), f"{path}.{k}" if path else str(k), known | _ALIASES
                 )
+                out[str(k)] = v
+        return out
+
+    def finish_notes(self) -> list[str]:
+        """One note per unknown key or value, with its count and first place."""
+        import difflib
+
+        out = []
+        for (what, key), (count, path, known) in self._unknown.items():
+            where = f"at {path}" if count == 1 else f"{count} times, first at {path}"
+            if what.endswith(" key"):
+                close = difflib.get_close_matches(key, sorted(known), n=1, cutoff=0.75)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                out.append(f"unknown {what} {key!r}{hint} ({where}): kept as an attribute")
+            else:
+                out.append(
+                    f"{what} {key!r} is not in the scene vocabulary ({where}): kept as written"
+                )
+        return out
+
+    def first(self, obj: Mapping[str, Any], role: str) -> str | None:
+        """The first spelling of a key role (``room_neighbor_keys``) present in ``obj``."""
+        for k in vocabulary().key_aliases(role):
+            if k in obj:
+                return k
+        return None
 
     def str_list(self, value: Any, path: str) -> list[str]:
         if not self.want(value, list, path, "a list of strings"):
@@ -219,6 +271,55 @@ class _Reader:
                 out.append(v)
         return out
 
+    def states(self, st: Any, path: str) -> list[str] | None:
+        if isinstance(st, list):
+            return self.str_list(st, path)
+        if self.want(st, str, path, "a string such as 'closed, off'"):
+            return _split_states(st)
+        return None
+
+    def children(
+        self,
+        room: str,
+        data: Any,
+        path: str,
+        ancestors: tuple[str, ...],
+        stack: set[int],
+        *,
+        asset: bool = False,
+    ) -> list[dict[str, Any]]:
+        """The items of an object ``name -> item`` (a list of items with ``name`` also works)."""
+        kids: list[dict[str, Any]] = []
+        if isinstance(data, list):
+            entries: list[tuple[str, Any, str]] = []
+            for i, entry in enumerate(data):
+                epath = f"{path}[{i}]"
+                if not self.want(entry, Mapping, epath, "an item object with a 'name'"):
+                    continue
+                if not self.want(entry.get("name"), str, f"{epath}.name", "a string"):
+                    continue
+                entries.append(
+                    (entry["name"], {k: v for k, v in entry.items() if k != "name"}, epath)
+                )
+        elif self.want(data, Mapping, path, "an object (name -> item)"):
+            entries = [(str(n), d, f"{path}.{n}") for n, d in data.items()]
+        else:
+            return kids
+        for cname, cdata, cpath in entries:
+            if cname in ancestors:
+                self.err(
+                    f"content cycle: item {cname!r} contains itself "
+                    f"({' -> '.join((*ancestors, cname))})",
+                    cpath,
+                    text=cname,
+                    expected="nested contents without cycles",
+                )
+                continue
+            kid = self.item(room, cname, cdata, cpath, ancestors, stack, asset=asset)
+            if kid is not None:
+                kids.append(kid)
+        return kids
+
     def item(
         self,
         room: str,
@@ -227,6 +328,8 @@ class _Reader:
         path: str,
         ancestors: tuple[str, ...],
         stack: set[int],
+        *,
+        asset: bool = False,
     ) -> dict[str, Any] | None:
         key: tuple[str, ...] = ("item", room, *ancestors, name)
         self.paths[key] = path
@@ -240,69 +343,99 @@ class _Reader:
                 expected="nested contents without cycles",
             )
             return None
-        self.unknown_keys(data, _ITEM_KEYS, path)
+        known = {"accessible", "kind"}
         out: dict[str, Any] = {"name": name}
+        if asset:
+            out["asset"] = True
         if "accessible" in data and self.want(
             data["accessible"], bool, f"{path}.accessible", "true or false"
         ):
             out["accessible"] = data["accessible"]
-        if "affordance" in data:
-            out["affordances"] = self.str_list(data["affordance"], f"{path}.affordance")
-        if "state" in data:
-            st = data["state"]
-            if isinstance(st, list):
-                out["states"] = self.str_list(st, f"{path}.state")
-            elif self.want(st, str, f"{path}.state", "a string such as 'closed, off'"):
-                out["states"] = _split_states(st)
+        akey = self.first(data, "item_affordance_keys")
+        if akey is not None:
+            known.add(akey)
+            out["affordances"] = self.str_list(data[akey], f"{path}.{akey}")
+        skey = self.first(data, "item_state_keys")
+        if skey is not None:
+            known.add(skey)
+            st = self.states(data[skey], f"{path}.{skey}")
+            if st is not None:
+                out["states"] = st
         if "kind" in data and self.want(data["kind"], str, f"{path}.kind", "a string"):
             out["kind"] = data["kind"]
-        if "relation" in data and self.want(
-            data["relation"], str, f"{path}.relation", "a string ('in' or 'on')"
-        ):
-            out["relation"] = data["relation"]
-        if "content" in data:
-            content = data["content"]
-            cpath = f"{path}.content"
-            if self.want(content, Mapping, cpath, "an object (name -> item)"):
-                stack.add(id(data))
-                kids = []
-                for cname, cdata in content.items():
-                    if cname in ancestors or cname == name:
-                        self.err(
-                            f"content cycle: item {cname!r} contains itself "
-                            f"({' -> '.join((*ancestors, name, cname))})",
-                            f"{cpath}.{cname}",
-                            text=cname,
-                            expected="nested contents without cycles",
-                        )
-                        continue
-                    kid = self.item(
-                        room, cname, cdata, f"{cpath}.{cname}", (*ancestors, name), stack
-                    )
-                    if kid is not None:
-                        kids.append(kid)
-                stack.discard(id(data))
-                out["contents"] = kids
+        rkey = self.first(data, "item_relation_keys")
+        if rkey is not None:
+            known.add(rkey)
+            if self.want(data[rkey], str, f"{path}.{rkey}", "a string ('in' or 'on')"):
+                out["relation"] = data[rkey].strip().lower()
+        stack.add(id(data))
+        kids: list[dict[str, Any]] = []
+        for ckey in vocabulary().key_aliases("item_child_keys"):
+            if ckey in data:
+                known.add(ckey)
+                kids += self.children(room, data[ckey], f"{path}.{ckey}", (*ancestors, name), stack)
+        stack.discard(id(data))
+        if kids:
+            out["contents"] = kids
+        attrs = self.attributes(data, known, path, "item")
+        if attrs:
+            out["attributes"] = attrs
         return out
 
     def human(self, data: Any, path: str, name: str | None) -> dict[str, Any] | None:
         if not self.want(data, Mapping, path, "an object with 'name' and 'position'"):
             return None
-        self.unknown_keys(data, {"name", "position", "state", "description"}, path)
         h: dict[str, Any] = {}
         if name is None:
             if not self.want(data.get("name"), str, f"{path}.name", "a string"):
                 return None
             name = data["name"]
         h["name"] = name
-        if not self.want(data.get("position"), str, f"{path}.position", "a room name"):
+        pkey = self.first(data, "agent_position_keys") or "position"
+        if not self.want(data.get(pkey), str, f"{path}.{pkey}", "a room name"):
             return None
-        h["position"] = data["position"]
+        h["position"] = data[pkey]
         for key in ("state", "description"):
             if key in data and self.want(data[key], str, f"{path}.{key}", "a string"):
                 h[key] = data[key]
-        self.paths[("human", name)] = f"{path}.position"
+        attrs = self.attributes(data, {"name", pkey, "state", "description"}, path, "human")
+        if attrs:
+            h["attributes"] = attrs
+        self.paths[("human", name)] = f"{path}.{pkey}"
         return h
+
+    def agent_state(self, st: Any, path: str) -> str | None:
+        """The agent's state as canonical comma-separated words (string, list or object)."""
+        words: list[str] = []
+        if isinstance(st, Mapping):
+            for aspect, value in st.items():
+                if isinstance(value, bool):
+                    value = "true" if value else "false"
+                if not isinstance(value, (str, int, float)):
+                    self.err(
+                        f"expected a word or number for agent state {aspect!r}, got {_tname(value)}",
+                        f"{path}.{aspect}",
+                        expected="e.g. {'battery': 'full', 'hand': 'free'}",
+                    )
+                    continue
+                canon = aspect_state(str(aspect), str(value))
+                if canon is None:
+                    self.unknown("agent state", f"{aspect}: {value}", f"{path}.{aspect}")
+                    words.append(f"{aspect}-{value}")
+                else:
+                    words.append(canon)
+        else:
+            raw = self.str_list(st, path) if isinstance(st, list) else None
+            if raw is None:
+                if not self.want(st, str, path, "a string such as 'hand-free, battery-full'"):
+                    return None
+                raw = _split_states(st)
+            for w in raw:
+                canon, known = canonical_agent_state(w)
+                if not known:
+                    self.unknown("agent state", w, path)
+                words.append(canon)
+        return ", ".join(dict.fromkeys(words))
 
 
 def _split_states(text: str) -> list[str]:
@@ -310,10 +443,18 @@ def _split_states(text: str) -> list[str]:
 
 
 def from_delta_dict(data: Any, *, file: str | None = None, name: str | None = None) -> SceneGraph:
-    """Read the authors' nested-dictionary format (with our extension keys).
+    """Read the authors' nested-dictionary format, in any of its variants.
 
-    Raises :class:`~delta.errors.SceneGraphError` with every problem found,
-    each with the key path (``rooms.kitchen.neighbor[1]``).
+    Rooms hold ``items`` (with nested ``content``) and, in the building
+    variant, ``assets`` (furniture) that hold ``items``, each with its
+    ``relation`` to the asset (``"on"``, ``"in"``).  Key spellings and agent
+    states are read through the scene vocabulary
+    (:mod:`delta.scene.vocabulary`); keys the format does not define are kept
+    as ``attributes`` and reported in the graph's ``warnings`` (and as a
+    :class:`~delta.scene.SceneGraphWarning`), never refused.  Raises
+    :class:`~delta.errors.SceneGraphError` with every real problem found
+    (wrong types, unknown rooms), each with its key path
+    (``rooms.kitchen.neighbor[1]``).
     """
     rd = _Reader(file)
     if not rd.want(data, Mapping, "<root>", "an object with a 'rooms' key"):
@@ -321,11 +462,13 @@ def from_delta_dict(data: Any, *, file: str | None = None, name: str | None = No
     if "rooms" not in data:
         rd.err("missing key 'rooms'", "rooms", expected="an object: room name -> room")
         raise SceneGraphError(diagnostics=rd.diags)
-    rd.unknown_keys(data, _TOP_KEYS, "")
     scene_name = data.get("name", name or "scene")
     if not rd.want(scene_name, str, "name", "a string"):
         scene_name = "scene"
     out: dict[str, Any] = {"name": scene_name}
+    top_attrs = rd.attributes(data, _TOP_KEYS, "", "scene")
+    if top_attrs:
+        out["attributes"] = top_attrs
 
     floor_of: dict[str, str] = {}
     floors: list[str] = []
@@ -335,7 +478,9 @@ def from_delta_dict(data: Any, *, file: str | None = None, name: str | None = No
             if isinstance(f, str):
                 floors.append(f)
             elif rd.want(f, Mapping, fpath, "a floor name or {name, rooms}"):
-                rd.unknown_keys(f, {"name", "rooms"}, fpath)
+                for k in f:
+                    if k not in ("name", "rooms"):
+                        rd.unknown("floor key", str(k), f"{fpath}.{k}", {"name", "rooms"})
                 fname = f.get("name")
                 if rd.want(fname, str, f"{fpath}.name", "a string"):
                     floors.append(fname)
@@ -346,17 +491,30 @@ def from_delta_dict(data: Any, *, file: str | None = None, name: str | None = No
 
     rooms_out: list[dict[str, Any]] = []
     rooms = data["rooms"]
+    if isinstance(rooms, list):
+        # a list of rooms, each with its "name"
+        named: dict[str, Any] = {}
+        for i, r in enumerate(rooms):
+            if rd.want(r, Mapping, f"rooms[{i}]", "a room object with a 'name'") and rd.want(
+                r.get("name"), str, f"rooms[{i}].name", "a string"
+            ):
+                named[r["name"]] = {k: v for k, v in r.items() if k != "name"}
+        rooms = named
     if rd.want(rooms, Mapping, "rooms", "an object: room name -> room"):
         for rname, rdata in rooms.items():
             rpath = f"rooms.{rname}"
             rd.paths[("room", rname)] = rpath
             if not rd.want(rdata, Mapping, rpath, "an object with 'items' and 'neighbor'"):
                 continue
-            rd.unknown_keys(rdata, _ROOM_KEYS, rpath)
             room: dict[str, Any] = {"name": rname}
-            nb = rd.str_list(rdata.get("neighbor", []), f"{rpath}.neighbor")
-            for j in range(len(nb)):
-                rd.paths[("neighbor", rname, j)] = f"{rpath}.neighbor[{j}]"
+            known = {"floor", "state"}
+            nkey = rd.first(rdata, "room_neighbor_keys")
+            nb: list[str] = []
+            if nkey is not None:
+                known.add(nkey)
+                nb = rd.str_list(rdata[nkey], f"{rpath}.{nkey}")
+                for j in range(len(nb)):
+                    rd.paths[("neighbor", rname, j)] = f"{rpath}.{nkey}[{j}]"
             room["neighbors"] = nb
             if "floor" in rdata:
                 if rd.want(rdata["floor"], str, f"{rpath}.floor", "a floor name"):
@@ -373,24 +531,28 @@ def from_delta_dict(data: Any, *, file: str | None = None, name: str | None = No
                 room["floor"] = floor_of[rname]
                 rd.paths[("floor", rname)] = rd.paths[("floorroom", rname)]
             if "state" in rdata:
-                st = rdata["state"]
-                if isinstance(st, list):
-                    room["states"] = rd.str_list(st, f"{rpath}.state")
-                elif rd.want(st, str, f"{rpath}.state", "a string"):
-                    room["states"] = _split_states(st)
-            items = rdata.get("items", {})
-            ipath = f"{rpath}.items"
-            kids = []
-            if rd.want(items, Mapping, ipath, "an object: item name -> item"):
-                for iname, idata in items.items():
-                    kid = rd.item(rname, iname, idata, f"{ipath}.{iname}", (), set())
-                    if kid is not None:
-                        kids.append(kid)
+                st = rd.states(rdata["state"], f"{rpath}.state")
+                if st is not None:
+                    room["states"] = st
+            kids: list[dict[str, Any]] = []
+            for akey in vocabulary().key_aliases("room_asset_keys"):
+                if akey in rdata:
+                    known.add(akey)
+                    kids += rd.children(
+                        rname, rdata[akey], f"{rpath}.{akey}", (), set(), asset=True
+                    )
+            for ikey in vocabulary().key_aliases("room_item_keys"):
+                if ikey in rdata:
+                    known.add(ikey)
+                    kids += rd.children(rname, rdata[ikey], f"{rpath}.{ikey}", (), set())
             room["items"] = kids
+            attrs = rd.attributes(rdata, known, rpath, "room")
+            if attrs:
+                room["attributes"] = attrs
             rooms_out.append(room)
-        known = set(rooms)
+        known_rooms = set(rooms)
         for r, fl in floor_of.items():
-            if r not in known:
+            if r not in known_rooms:
                 rd.err(
                     f"floor {fl!r} lists unknown room {r!r}",
                     rd.paths[("floorroom", r)],
@@ -402,19 +564,30 @@ def from_delta_dict(data: Any, *, file: str | None = None, name: str | None = No
     if "agent" in data and data["agent"] is not None:
         ag = data["agent"]
         if rd.want(ag, Mapping, "agent", "an object with 'position' and 'state'"):
-            rd.unknown_keys(ag, _AGENT_KEYS, "agent")
             agent: dict[str, Any] = {}
-            if "position" not in ag:
-                rd.err("the agent has no 'position'", "agent.position", expected="a room name")
-            elif rd.want(ag["position"], str, "agent.position", "a room name"):
-                agent["position"] = ag["position"]
-            rd.paths[("agent",)] = "agent.position"
-            if "state" in ag and rd.want(ag["state"], str, "agent.state", "a string"):
-                agent["state"] = ag["state"]
+            pkey = rd.first(ag, "agent_position_keys")
+            if pkey is None:
+                rd.err(
+                    "the agent has no 'position'",
+                    "agent.position",
+                    expected="a room name ('position', or 'location')",
+                )
+            elif rd.want(ag[pkey], str, f"agent.{pkey}", "a room name"):
+                agent["position"] = ag[pkey]
+            rd.paths[("agent",)] = f"agent.{pkey or 'position'}"
+            if "state" in ag and ag["state"] is not None:
+                astate = rd.agent_state(ag["state"], "agent.state")
+                if astate:
+                    agent["state"] = astate
             if "name" in ag and rd.want(ag["name"], str, "agent.name", "a string"):
                 agent["name"] = ag["name"]
             if "holding" in ag:
                 agent["holding"] = rd.str_list(ag["holding"], "agent.holding")
+            attrs = rd.attributes(
+                ag, {"state", "name", "holding", pkey or "position"}, "agent", "the agent"
+            )
+            if attrs:
+                agent["attributes"] = attrs
             if "position" in agent:
                 out["agent"] = agent
 
@@ -437,16 +610,28 @@ def from_delta_dict(data: Any, *, file: str | None = None, name: str | None = No
 
     if rd.diags:
         raise SceneGraphError(diagnostics=rd.diags)
+    notes = rd.finish_notes()
     try:
-        return SceneGraph.model_validate(out, context={"file": file, "paths": rd.paths})
+        scene = SceneGraph.model_validate(out, context={"file": file, "paths": rd.paths})
     except ValidationError as exc:  # pragma: no cover - the reader checks types first
         raise _from_validation(exc, file) from None
+    for note in notes:
+        msg = f"{file}: {note}" if file else note
+        scene.warnings.append(msg)
+        warnings.warn(msg, SceneGraphWarning, stacklevel=2)
+    return scene
 
 
 # ---------------------------------------------------------------------- writing
 
 
-def _item_dict(item: Item, *, nested: bool) -> dict[str, Any]:
+def _with_attributes(d: dict[str, Any], attributes: Mapping[str, Any]) -> dict[str, Any]:
+    for k, v in attributes.items():
+        d.setdefault(k, v)
+    return d
+
+
+def _item_dict(item: Item, *, in_asset: bool = False) -> dict[str, Any]:
     d: dict[str, Any] = {
         "accessible": item.accessible,
         "affordance": list(item.affordances),
@@ -454,29 +639,38 @@ def _item_dict(item: Item, *, nested: bool) -> dict[str, Any]:
     }
     if item.kind is not None:
         d["kind"] = item.kind
-    if item.relation != "in":
+    if item.relation != "in" or in_asset:
         d["relation"] = item.relation
     if item.contents:
-        d["content"] = {c.name: _item_dict(c, nested=True) for c in item.contents}
-    return d
+        key = "items" if item.asset else "content"
+        d[key] = {c.name: _item_dict(c, in_asset=item.asset) for c in item.contents}
+    return _with_attributes(d, item.attributes)
 
 
 def to_delta_dict(scene: SceneGraph) -> dict[str, Any]:
-    """The authors' nested-dictionary format; extension keys only where used."""
+    """The authors' nested-dictionary format; extension keys only where used.
+
+    Assets go under the room's ``assets`` (their items under ``items``, each
+    with its ``relation``), other items under ``items``; attributes are
+    written back as the keys they were read from.
+    """
     out: dict[str, Any] = {"name": scene.name}
     if scene.floors:
         out["floors"] = list(scene.floors)
     rooms: dict[str, Any] = {}
     for r in scene.rooms:
         rd: dict[str, Any] = {
-            "items": {it.name: _item_dict(it, nested=False) for it in r.items},
+            "items": {it.name: _item_dict(it) for it in r.items if not it.asset},
             "neighbor": list(r.neighbors),
         }
+        assets = {it.name: _item_dict(it) for it in r.items if it.asset}
+        if assets:
+            rd["assets"] = assets
         if r.floor is not None:
             rd["floor"] = r.floor
         if r.states:
             rd["state"] = ", ".join(r.states)
-        rooms[r.name] = rd
+        rooms[r.name] = _with_attributes(rd, r.attributes)
     out["rooms"] = rooms
     if scene.agent is not None:
         a = scene.agent
@@ -487,7 +681,7 @@ def to_delta_dict(scene: SceneGraph) -> dict[str, Any]:
             ad["name"] = a.name
         if a.holding:
             ad["holding"] = list(a.holding)
-        out["agent"] = ad
+        out["agent"] = _with_attributes(ad, a.attributes)
     if scene.humans:
         hs = []
         for h in scene.humans:
@@ -496,9 +690,9 @@ def to_delta_dict(scene: SceneGraph) -> dict[str, Any]:
                 hd["state"] = h.state
             if h.description is not None:
                 hd["description"] = h.description
-            hs.append(hd)
+            hs.append(_with_attributes(hd, h.attributes))
         out["human"] = hs[0] if len(hs) == 1 else hs
-    return out
+    return _with_attributes(out, scene.attributes)
 
 
 def dumps_scene(scene: SceneGraph, *, fmt: Literal["delta", "authors"] = "delta") -> str:
@@ -539,6 +733,8 @@ def _prompt_item(item: Item) -> dict[str, Any]:
     d["accessible"] = item.accessible
     d["affordance"] = list(item.affordances)
     d["state"] = ", ".join(item.states)
+    for k, v in item.attributes.items():
+        d.setdefault(k, v)
     for rel in dict.fromkeys(c.relation for c in item.contents):
         key = "content" if rel == "in" else f"content_{rel}"
         d[key] = {c.name: _prompt_item(c) for c in item.contents if c.relation == rel}

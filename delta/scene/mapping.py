@@ -53,9 +53,16 @@ Fields (every predicate name may be ``None`` to emit nothing for it):
 ``kind_facts``
     ``kind -> [predicate, ...]`` unary facts always true of items of that kind,
     whatever the scene says (domain knowledge such as ``{"desk": ["item_surface"]}``).
+``kind_exclude``
+    ``kind -> [predicate, ...]`` unary facts never emitted for items of that
+    kind, whatever the scene says (the reference problems of a dataset may
+    leave out, say, ``item_accessible`` of a table).
 ``agent_states``
     ``agent state -> predicate`` (unary on the agent), e.g.
-    ``{"loaded": "agent_loaded"}``.
+    ``{"battery-full": "battery_full"}``.  States are read in the canonical
+    words of :mod:`delta.scene.vocabulary` (``free`` and ``hand_free`` are
+    ``hand-free``), with the defaults of the aspects the scene leaves out
+    (a free hand, a full battery).
 ``agent_holding``
     Binary predicate ``(agent_has_item ?a ?i)`` for each item the agent holds
     (default ``"agent_has_item"``).
@@ -106,6 +113,7 @@ class AttributeMapping(BaseModel):
     kinds: dict[str, str | None] = Field(default_factory=dict)
     kind_template: str | None = None
     kind_facts: dict[str, list[str]] = Field(default_factory=dict)
+    kind_exclude: dict[str, list[str]] = Field(default_factory=dict)
     agent_states: dict[str, str | None] = Field(default_factory=dict)
     agent_holding: str | None = "agent_has_item"
     agent_loaded: str | None = "agent_loaded"

@@ -67,7 +67,10 @@ class Item(_Frozen):
     ``kind`` is the category (``plate`` for ``plate_1``); when ``None``,
     :attr:`category` derives it from the name.  ``relation`` says how this
     item relates to its container (``"in"`` or ``"on"``; ignored for items
-    standing directly in a room).
+    standing directly in a room).  ``asset`` marks furniture that holds
+    items (the ``assets`` of a room in the building variant of the authors'
+    format).  ``attributes`` keeps every other key the source file gave the
+    item (JSON values), so nothing is lost.
     """
 
     name: str
@@ -77,6 +80,8 @@ class Item(_Frozen):
     states: list[str] = Field(default_factory=list)
     relation: str = "in"
     contents: list[Item] = Field(default_factory=list)
+    asset: bool = False
+    attributes: dict[str, Any] = Field(default_factory=dict)
 
     @property
     def category(self) -> str:
@@ -94,13 +99,17 @@ class Item(_Frozen):
 
 
 class Room(_Frozen):
-    """A room: its floor (optional), neighbouring rooms and the items standing in it."""
+    """A room: its floor (optional), neighbouring rooms and the items standing in it.
+
+    ``attributes`` keeps the keys of the source file that have no field here.
+    """
 
     name: str
     floor: str | None = None
     neighbors: list[str] = Field(default_factory=list)
     items: list[Item] = Field(default_factory=list)
     states: list[str] = Field(default_factory=list)
+    attributes: dict[str, Any] = Field(default_factory=dict)
 
     def walk(self) -> Iterator[tuple[Item, tuple[Item, ...]]]:
         """Every item of the room (nested ones too), each with its container chain."""
@@ -109,12 +118,42 @@ class Room(_Frozen):
 
 
 class Agent(_Frozen):
-    """The robot: name, the room it is in, its state (``hand-free``/``loaded``/...) and held items."""
+    """The robot: name, the room it is in, its state and the items it holds.
+
+    ``state`` is the state text as the scene gives it, comma-separated
+    (``"hand-free"``, ``"battery-full, hand-free"``); :attr:`states` reads it
+    through the scene vocabulary (:mod:`delta.scene.vocabulary`) and adds
+    the defaults of the aspects it does not mention: an agent whose state
+    says nothing about its hand has a free hand (unless it holds something),
+    and one that says nothing about its battery has a full battery.
+    """
 
     name: str = "robot"
     position: str
     state: str | None = None
     holding: list[str] = Field(default_factory=list)
+    attributes: dict[str, Any] = Field(default_factory=dict)
+
+    @property
+    def stated(self) -> list[str]:
+        """The states the scene gives, in canonical words (unknown words kept as written)."""
+        from delta.scene.vocabulary import canonical_agent_state
+
+        out: list[str] = []
+        for word in (self.state or "").split(","):
+            if word.strip():
+                canon, _ = canonical_agent_state(word)
+                if canon not in out:
+                    out.append(canon)
+        return out
+
+    @property
+    def states(self) -> list[str]:
+        """:attr:`stated` plus the defaults of the aspects it leaves out."""
+        from delta.scene.vocabulary import implied_agent_states
+
+        said = self.stated
+        return said + implied_agent_states(said, holding=bool(self.holding))
 
 
 class Human(_Frozen):
@@ -124,6 +163,7 @@ class Human(_Frozen):
     position: str
     state: str | None = None
     description: str | None = None
+    attributes: dict[str, Any] = Field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -148,6 +188,8 @@ class SceneGraph(_Frozen):
     rooms: list[Room] = Field(default_factory=list)
     agent: Agent | None = None
     humans: list[Human] = Field(default_factory=list)
+    attributes: dict[str, Any] = Field(default_factory=dict)
+    """Top-level keys of the source file that have no field here."""
     warnings: list[str] = Field(default_factory=list, exclude=True, repr=False)
 
     # ------------------------------------------------------------------ validation

@@ -94,7 +94,8 @@ def render(scene: SceneGraph, path: str | Path, *, items: bool = True, **kwargs:
 
     g = scene.graph(items=items)
     pos = nx.spring_layout(g, seed=0)
-    fig = plt.figure(**({"figsize": (10, 8)} | kwargs))
+    options: dict[str, Any] = {"figsize": (10, 8), **kwargs}
+    fig = plt.figure(**options)
     try:
         rooms = [n for n, d in g.nodes(data=True) if d["type"] == "room"]
         its = [n for n, d in g.nodes(data=True) if d["type"] == "item"]

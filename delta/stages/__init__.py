@@ -5,9 +5,11 @@ slot                   LLM stage                   offline counterpart
 =====================  ==========================  ==========================
 domain_generation      :class:`DomainGeneration`   :class:`BuiltinDomain`
 scene_graph_pruning    :class:`SceneGraphPruning`  :class:`RelevancePruning`
-problem_generation     :class:`ProblemGeneration`  :class:`CompileProblem`
+problem_generation     :class:`ProblemGeneration`  :class:`CompileProblem`,
+                                                   :class:`TaskProblem`
 goal_decomposition     :class:`GoalDecomposition`  :class:`AutoDecomposition`,
-                                                   :class:`NoDecomposition`
+                                                   :class:`NoDecomposition`,
+                                                   :class:`TaskDecomposition`
 autoregressive_planning                            :class:`AutoregressivePlanning`
 =====================  ==========================  ==========================
 """
@@ -23,6 +25,7 @@ from delta.stages.domain import BuiltinDomain, DomainGeneration, DomainOutput
 from delta.stages.planning import AutoregressivePlanning, PlanningOutput, SubPlanRecord
 from delta.stages.problem import CompileProblem, ProblemGeneration, ProblemOutput
 from delta.stages.pruning import PruningOutput, RelevancePruning, SceneGraphPruning
+from delta.stages.reference import TaskDecomposition, TaskProblem
 
 __all__ = [
     "AutoDecomposition",
@@ -46,5 +49,7 @@ __all__ = [
     "StageContext",
     "StageSpec",
     "SubPlanRecord",
+    "TaskDecomposition",
+    "TaskProblem",
     "check_stage",
 ]

@@ -1,0 +1,37 @@
+; A small domain written for delta's tests: items stand in rooms or lie on furniture.
+(define (domain fetch)
+    (:requirements :strips :typing :negative-preconditions)
+    (:types agent room item)
+    (:predicates
+        (agent_at ?a - agent ?r - room)
+        (item_at ?i - item ?r - room)
+        (item_on ?i - item ?s - item)
+        (neighbor ?r1 - room ?r2 - room)
+        (item_pickable ?i - item)
+        (item_accessible ?i - item)
+        (agent_free ?a - agent)
+        (agent_has_item ?a - agent ?i - item)
+    )
+    (:action goto
+        :parameters (?a - agent ?r1 - room ?r2 - room)
+        :precondition (and (agent_at ?a ?r1) (neighbor ?r1 ?r2))
+        :effect (and (not (agent_at ?a ?r1)) (agent_at ?a ?r2))
+    )
+    (:action pick
+        :parameters (?a - agent ?i - item ?r - room)
+        :precondition (and (agent_at ?a ?r) (item_at ?i ?r) (item_accessible ?i) (item_pickable ?i)
+                           (agent_free ?a))
+        :effect (and (not (item_at ?i ?r)) (not (agent_free ?a)) (agent_has_item ?a ?i))
+    )
+    (:action pick_from
+        :parameters (?a - agent ?i - item ?s - item ?r - room)
+        :precondition (and (agent_at ?a ?r) (item_at ?s ?r) (item_on ?i ?s) (item_accessible ?i)
+                           (item_pickable ?i) (agent_free ?a))
+        :effect (and (not (item_on ?i ?s)) (not (agent_free ?a)) (agent_has_item ?a ?i))
+    )
+    (:action drop
+        :parameters (?a - agent ?i - item ?r - room)
+        :precondition (and (agent_at ?a ?r) (agent_has_item ?a ?i))
+        :effect (and (item_at ?i ?r) (agent_free ?a) (not (agent_has_item ?a ?i)))
+    )
+)

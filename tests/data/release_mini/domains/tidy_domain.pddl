@@ -1,0 +1,38 @@
+; A small domain written for delta's tests, in the layout of the DELTA authors' release.
+(define (domain tidy)
+    (:requirements :strips :typing :negative-preconditions)
+    (:types agent room item)
+    (:predicates
+        (agent_at ?a - agent ?r - room)
+        (item_at ?i - item ?r - room)
+        (neighbor ?r1 - room ?r2 - room)
+        (item_pickable ?i - item)
+        (item_accessible ?i - item)
+        (agent_loaded ?a - agent)
+        (agent_has_item ?a - agent ?i - item)
+        (item_is_rubbish_bin ?i - item)
+        (item_disposed ?i - item)
+    )
+    (:action goto
+        :parameters (?a - agent ?r1 - room ?r2 - room)
+        :precondition (and (agent_at ?a ?r1) (neighbor ?r1 ?r2))
+        :effect (and (not (agent_at ?a ?r1)) (agent_at ?a ?r2))
+    )
+    (:action pick
+        :parameters (?a - agent ?i - item ?r - room)
+        :precondition (and (agent_at ?a ?r) (item_at ?i ?r) (item_accessible ?i) (item_pickable ?i)
+                           (not (agent_loaded ?a)))
+        :effect (and (not (item_at ?i ?r)) (agent_loaded ?a) (agent_has_item ?a ?i))
+    )
+    (:action drop
+        :parameters (?a - agent ?i - item ?r - room)
+        :precondition (and (agent_at ?a ?r) (agent_has_item ?a ?i))
+        :effect (and (item_at ?i ?r) (not (agent_loaded ?a)) (not (agent_has_item ?a ?i)))
+    )
+    (:action dispose
+        :parameters (?a - agent ?i - item ?b - item ?r - room)
+        :precondition (and (agent_at ?a ?r) (item_at ?b ?r) (item_is_rubbish_bin ?b)
+                           (agent_has_item ?a ?i) (not (item_disposed ?i)))
+        :effect (and (item_disposed ?i) (not (agent_loaded ?a)) (not (agent_has_item ?a ?i)))
+    )
+)
