@@ -36,6 +36,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("report", "report", "write the tables (and plots) of an evaluation folder"),
     ("reproduce", "reproduce", "recompute a table of the DELTA paper on the authors' release"),
     ("run", "run", "run the DELTA pipeline on a scene and a task and print the plan"),
+    ("sandbox", "sandbox", "call a function of a Python program in OS isolation"),
 )
 
 EXIT_INPUT = 2

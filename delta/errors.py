@@ -27,7 +27,8 @@ Tree::
     │   ├── LLMConfigurationError   e.g. litellm missing, unknown backend
     │   └── ReplayMissError         a replayed run has no recorded answer for a request
     ├── StageError                  a pipeline stage failed its checks after repair
-    └── PipelineError               stages do not fit together, or a plug-in is malformed
+    ├── PipelineError               stages do not fit together, or a plug-in is malformed
+    └── SandboxError                model-written code cannot be run: no OS isolation here
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ __all__ = [
     "PlanningError",
     "PromptError",
     "ReplayMissError",
+    "SandboxError",
     "SceneGraphError",
     "StageError",
     "UnsupportedFeatureError",
@@ -264,3 +266,12 @@ class StageError(DeltaError):
 
 class PipelineError(DeltaError):
     """Stages that do not fit together, or a plug-in (stage, planner) that is malformed."""
+
+
+class SandboxError(DeltaError):
+    """Model-written code cannot be run as asked: no OS isolation works here.
+
+    Raised by the code that needs a sandbox (LLM-GenPlan) when
+    :func:`delta.sandbox.run_function` refuses the run; the message says
+    what is missing and what to install.
+    """

@@ -4,16 +4,18 @@ Pipeline: :class:`~delta.baselines.llm_as_planner.BaselineInputs` ->
 :class:`DomainSummary` (the LLM summarises the PDDL domain) ->
 :class:`StrategyProposal` (it proposes a simple strategy) ->
 :class:`GeneralizedPlanProgram` (it implements the strategy as
-``get_plan(objects, init, goal)``; the program is run in a contained child
-process (:mod:`delta.baselines._sandbox`) on the ground-truth problem, its
+``get_plan(objects, init, goal)``; the program is run in the sandbox
+(:mod:`delta.sandbox`: OS isolation, limits) on the ground-truth problem, its
 plan validated, and up to ``max_fix_rounds`` times the traceback, time-out or
 the validator's report goes back to the LLM for a fix).
 
 The three prompts form one conversation.  Outcomes of the program stage:
-``genplan_exception`` (the program raised, or tried something the containment
-refuses), ``genplan_timeout`` (time, memory or file-size limit),
-``output_not_plan`` (it returned something that is not a list of steps),
-``invalid_plan``; ``parse_error`` when an answer holds no ``get_plan``.
+``genplan_exception`` (the program raised, exited or crashed),
+``genplan_timeout`` (time or memory limit), ``output_not_plan`` (it returned
+something that is not a list of steps), ``invalid_plan``; ``parse_error``
+when an answer holds no ``get_plan``.  Where no OS isolation works the stage
+raises :class:`~delta.errors.SandboxError` instead of running the program,
+unless ``allow_unisolated=True``.
 """
 
 from __future__ import annotations
@@ -23,15 +25,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from delta.baselines._sandbox import SandboxResult, run_function
 from delta.baselines.llm_as_planner import BaselineInputs, PlanValidation, backend_of
-from delta.errors import PlanFormatError, StageError
+from delta.errors import PlanFormatError, SandboxError, StageError
 from delta.llm.base import Message
 from delta.outcomes import Outcome
 from delta.pddl.model import Atom, Domain, Not, Problem
 from delta.pipeline import Pipeline
 from delta.planning.plan import Plan, PlanStep, read_plan
 from delta.planning.validate import ValidationReport, validate
+from delta.sandbox import IsolationChoice, Policy, SandboxResult, run_function
 from delta.stages.base import CheckFailure, LLMAttempt, Stage, StageContext
 from delta.stages.decomposition import goal_literals
 from delta.stages.prompting import render_prompt
@@ -214,11 +216,15 @@ def extract_program(text: str) -> str | None:
 
 def _to_plan(value: Any, serialisable: bool, type_name: str, shown: str) -> tuple[Plan | None, str]:
     """The plan a program returned, or why its value is not one."""
-    if not serialisable or not isinstance(value, list):
-        what = type_name or type(value).__name__
-        extra = f" ({shown[:200]})" if shown else ""
+    if not serialisable:
         return None, (
-            f"{FUNCTION}() returned a {what}{extra}, not a list of action strings like "
+            f"{shown[:300]}; {FUNCTION}() must return a list of action strings like "
+            "['(goto robot kitchen hallway)', ...]"
+        )
+    if not isinstance(value, list):
+        what = type_name or type(value).__name__
+        return None, (
+            f"{FUNCTION}() returned a {what}, not a list of action strings like "
             "['(goto robot kitchen hallway)', ...]"
         )
     steps: list[PlanStep] = []
@@ -239,13 +245,16 @@ def _to_plan(value: Any, serialisable: bool, type_name: str, shown: str) -> tupl
 
 
 class GeneralizedPlanProgram(Stage):
-    """The LLM writes ``get_plan``; run it contained, validate, feed failures back.
+    """The LLM writes ``get_plan``; run it in the sandbox, validate, feed failures back.
 
     ``max_fix_rounds`` fix rounds after the first program (default 4);
     ``time_limit`` (wall-clock seconds), ``memory_mb`` and ``file_size_mb``
-    bound each run (see :mod:`delta.baselines._sandbox`).  Templates:
-    ``template`` (the program prompt), ``fix_template`` and the two earlier
-    prompts (to rebuild the conversation).
+    (the size of the program's scratch folder) bound each run, in the
+    isolation ``isolation`` (``auto``, ``bwrap`` or ``unshare``; see
+    :func:`delta.sandbox.run_function`).  Where none works the stage raises
+    :class:`~delta.errors.SandboxError`, unless ``allow_unisolated=True``.
+    Templates: ``template`` (the program prompt), ``fix_template`` and the
+    two earlier prompts (to rebuild the conversation).
     """
 
     name = "genplan_program"
@@ -261,6 +270,8 @@ class GeneralizedPlanProgram(Stage):
         fix_template: str | Path | None = None,
         summary_template: str | Path | None = None,
         strategy_template: str | Path | None = None,
+        isolation: IsolationChoice = "auto",
+        allow_unisolated: bool = False,
     ) -> None:
         self.max_fix_rounds = max_fix_rounds
         self.time_limit = time_limit
@@ -270,6 +281,8 @@ class GeneralizedPlanProgram(Stage):
         self.fix_template = fix_template
         self.summary_template = summary_template
         self.strategy_template = strategy_template
+        self.isolation = isolation
+        self.allow_unisolated = allow_unisolated
 
     def run(
         self,
@@ -335,15 +348,22 @@ class GeneralizedPlanProgram(Stage):
             )
             return CheckFailure(Outcome.PARSE_ERROR, msg), {"outcome": "parse_error"}
         out.program = code
+        policy = Policy(
+            time_limit=self.time_limit, memory_mb=self.memory_mb, scratch_mb=self.file_size_mb
+        )
         res = run_function(
             code,
             FUNCTION,
             inputs,
-            time_limit=self.time_limit,
-            memory_mb=self.memory_mb,
-            file_size_mb=self.file_size_mb,
+            policy,
+            isolation=self.isolation,
+            allow_unisolated=self.allow_unisolated,
+            tuples=True,
         )
-        record: dict[str, Any] = {"sandbox": res.to_dict(), "seconds": res.seconds}
+        if res.status == "refused":
+            raise SandboxError(f"LLM-GenPlan cannot run the generated program: {res.error}")
+        report = {k: v for k, v in res.to_dict().items() if k != "value"}
+        record: dict[str, Any] = {"sandbox": report, "seconds": res.wall_s}
         failure = self._outcome(res, domain, problem, out)
         record["outcome"] = failure.check.value if failure else Outcome.SUCCESS.value
         record["feedback"] = failure.message if failure else ""
@@ -352,10 +372,14 @@ class GeneralizedPlanProgram(Stage):
     def _outcome(
         self, res: SandboxResult, domain: Domain, problem: Problem, out: GenPlanOutput
     ) -> CheckFailure | None:
-        if res.status in ("exception", "violation"):
+        if res.status == "error":
             return CheckFailure(
                 Outcome.GENPLAN_EXCEPTION,
                 f"running {FUNCTION}() raised an exception:\n{res.error.strip()}",
+            )
+        if res.status == "killed":
+            return CheckFailure(
+                Outcome.GENPLAN_EXCEPTION, f"running {FUNCTION}() crashed: {res.error.strip()}"
             )
         if res.status == "timeout":
             return CheckFailure(
@@ -363,10 +387,10 @@ class GeneralizedPlanProgram(Stage):
                 f"{res.error}; the program must finish within {self.time_limit:g} s "
                 "(avoid exhaustive search and endless loops)",
             )
-        if res.status in ("memory", "resource"):
+        if res.status == "memory":
             return CheckFailure(
                 Outcome.GENPLAN_TIMEOUT,
-                f"{res.error} (memory limit {self.memory_mb} MB, file size limit "
+                f"{res.error} (memory limit {self.memory_mb} MB, scratch folder "
                 f"{self.file_size_mb} MB)",
             )
         plan, why = _to_plan(res.value, res.serialisable, res.value_type, res.error)
@@ -398,14 +422,19 @@ def llm_genplan(
     memory_mb: int = 1024,
     file_size_mb: int = 8,
     prune_reference: bool = False,
+    isolation: IsolationChoice = "auto",
+    allow_unisolated: bool = False,
     **pipeline: Any,
 ) -> Pipeline:
     """The LLM-GenPlan baseline as a :class:`~delta.pipeline.Pipeline`.
 
     The run needs ``domain`` and the ground-truth ``problem`` (or ``task``);
     the program receives that problem.  ``time_limit`` (seconds, ``None``
-    for 10), ``memory_mb`` and ``file_size_mb`` bound each program run; ``max_fix_rounds`` is the number
-    of debugging rounds.  Further keywords go to the pipeline.
+    for 10), ``memory_mb`` and ``file_size_mb`` (scratch folder) bound each
+    program run, which happens in the sandbox (``isolation``,
+    ``allow_unisolated``: see :class:`GeneralizedPlanProgram`);
+    ``max_fix_rounds`` is the number of debugging rounds.  Further keywords
+    go to the pipeline.
     """
     return Pipeline(
         [
@@ -417,6 +446,8 @@ def llm_genplan(
                 time_limit=10.0 if time_limit is None else time_limit,
                 memory_mb=memory_mb,
                 file_size_mb=file_size_mb,
+                isolation=isolation,
+                allow_unisolated=allow_unisolated,
             ),
             PlanValidation(),
         ],
