@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from delta.errors import DeltaError, LLMError, PipelineError, StageError
+from delta.errors import DeltaError, LLMError, PipelineError, SandboxError, StageError
 from delta.outcomes import Outcome
 from delta.stages.base import Stage, StageContext, StageSpec
 
@@ -457,6 +457,10 @@ class Pipeline:
                 failed, error, caught = stage.name, str(e), e
                 outcome = Outcome.LLM_ERROR
                 record.status, record.check, record.error = "failed", outcome.value, str(e)
+            except SandboxError:
+                # No OS isolation here: the machine's fault, not the model's. Not an
+                # outcome of the run (an evaluation would blame the model): raised.
+                raise
             except DeltaError as e:
                 failed, error, caught = stage.name, str(e), e
                 outcome = Outcome.PARSE_ERROR

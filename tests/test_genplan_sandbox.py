@@ -180,7 +180,9 @@ def test_keys_in_the_environment_and_on_disk_stay_out_of_reach(
 def test_no_isolation_raises_sandbox_error(inst, no_launchers: None) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(SandboxError, match="bubblewrap"):
         stage_run(inst, "def get_plan(objects, init, goal):\n    return []\n")
-    result = llm_genplan(
+    # Through the pipeline too: the machine lacks isolation, which is no outcome of the
+    # model's (an evaluation would count it as the model's failure), so it is raised.
+    pipeline = llm_genplan(
         ScriptedBackend(
             {
                 "genplan_summary": "s",
@@ -189,8 +191,9 @@ def test_no_isolation_raises_sandbox_error(inst, no_launchers: None) -> None:  #
             }
         ),
         max_fix_rounds=0,
-    ).run(task=inst)
-    assert not result.ok and "cannot run the generated program" in (result.error or "")
+    )
+    with pytest.raises(SandboxError, match="cannot run the generated program"):
+        pipeline.run(task=inst)
 
 
 def test_unisolated_when_allowed(inst, no_launchers: None) -> None:  # type: ignore[no-untyped-def]

@@ -75,6 +75,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="a folder laid out as the DELTA authors' release: its pairs instead of the "
         "built-in dataset (--domains and --scenes select among them)",
     )
+    parser.add_argument(
+        "--allow-unisolated",
+        action="store_true",
+        help="let LLM-GenPlan run generated code without OS isolation where none works "
+        "(the records say so); without it such trials stop with an error naming what to install",
+    )
     parser.add_argument("--trials", type=int, default=1, help="trials per method x pair")
     parser.add_argument(
         "--model", default="simulated", help="litellm model string, or 'simulated' (default)"
@@ -163,6 +169,9 @@ def run(args: argparse.Namespace) -> int:
         service_error_rate=args.service_error_rate,
         progress=None if args.quiet else sys.stderr,
         data=args.data,
+        method_options={"llm-genplan": {"allow_unisolated": True}}
+        if args.allow_unisolated
+        else None,
     )
     if args.dry_run:
         for s in result.trials:
