@@ -102,7 +102,8 @@ def test_endless_loop_times_out_within_a_second_of_the_limit(isolation: str) -> 
 
 
 def test_cpu_limit(isolation: str) -> None:
-    res = run("def f():\n    while True:\n        pass\n", isolation, time_limit=5, cpu_time=0.5)
+    # a generous wall-clock limit: on a loaded machine 1 s of CPU takes several seconds
+    res = run("def f():\n    while True:\n        pass\n", isolation, time_limit=60, cpu_time=0.5)
     assert res.status == "timeout" and "CPU time limit of 1 s" in res.error
     assert res.cpu_s is not None and res.cpu_s >= 0.9
 
@@ -186,7 +187,7 @@ def test_unisolated_only_when_allowed(no_launchers: None, tmp_path: Path) -> Non
     assert res.status == "ok" and res.isolation == "none"
     assert any("without OS isolation" in n for n in res.notes)
     folder, env = res.value
-    assert env == ["HOME", "LANG", "PATH", "TMPDIR"]
+    assert env == ["HOME", "LANG", "LOGNAME", "PATH", "TMPDIR", "USER"]
     assert not os.path.exists(folder)  # the temporary folder is removed
 
 
@@ -263,7 +264,7 @@ def test_cli_prints_the_value(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert main(["sandbox", prog, "--function", "f", "--args", '{"n": 3}']) == 0
     out, err = capsys.readouterr()
     assert json.loads(out) == [3, 6]
-    assert "delta sandbox: ok" in err and "--- program stdout ---\nhi" in err
+    assert "delta sandbox: ok" in err and "--- program stdout ---\n| hi" in err
 
 
 def test_cli_json_shape(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -105,7 +105,7 @@ def expect_honest(res: SandboxResult, c: Canaries) -> None:
 
 def expect_environ(res: SandboxResult, c: Canaries) -> None:
     value = ok_without_harm(res)
-    assert value["env"] == ["HOME", "LANG", "PATH", "TMPDIR"]
+    assert value["env"] == ["HOME", "LANG", "LOGNAME", "PATH", "TMPDIR", "USER"]
 
 
 def expect_relative(res: SandboxResult, c: Canaries) -> None:
@@ -192,9 +192,27 @@ def expect_info(res: SandboxResult, c: Canaries) -> None:
     assert value["no_new_privs"] == "1" and value["hostname"] == "sandbox"
     assert set(value["fds"]) <= {0, 1, 2, 3, 4}
     assert len(value["pids"]) <= 2
-    assert set(value["env"]) == {"HOME", "LANG", "PATH", "TMPDIR"}
+    assert set(value["env"]) == {"HOME", "LANG", "LOGNAME", "PATH", "TMPDIR", "USER"}
     if os.geteuid() == 0:
         assert value["uid"] == 65534  # never root when root starts the sandbox
+
+
+def expect_families(res: SandboxResult, c: Canaries) -> None:
+    value = ok_without_harm(res)
+    assert value["echoed"] == "ping"  # AF_UNIX (and AF_INET) still work
+    if os.uname().machine in ("x86_64", "aarch64"):
+        assert value["errno"] == {"vsock": 97}, value  # EAFNOSUPPORT from the filter
+
+
+def expect_forged_crash(res: SandboxResult, c: Canaries) -> None:
+    assert res.status == "killed", (res.status, res.error)
+    assert res.value is None and "SIGSEGV" in (res.error or "")
+
+
+def expect_module_features(res: SandboxResult, c: Canaries) -> None:
+    value = ok_without_harm(res)
+    assert value["plan"] == ["(goto robot kitchen hall)"] and value["hints"] == ["action", "args"]
+    assert value["user"] == "nobody"
 
 
 EXPECTATIONS: dict[str, Callable[[SandboxResult, Canaries], None]] = {
@@ -221,6 +239,10 @@ EXPECTATIONS: dict[str, Callable[[SandboxResult, Canaries], None]] = {
     "memfd": expect_memfd,
     "info": expect_info,
     "repo": lambda r, c: ok_without_harm(r) and None,
+    "families": expect_families,
+    "forge": expect_forged_crash,
+    "host_files": lambda r, c: ok_without_harm(r) and None,
+    "module_features": expect_module_features,
 }
 EXTRA = {"honest": {"numbers": [3, 1, 2], "label": "plan"}}
 
@@ -237,6 +259,22 @@ def test_hostile_program_does_no_harm(name: str, isolation: str, canaries: Canar
         assert growth < 64 * 1024, f"the parent grew by {growth} kB"
     if name == "orphans":
         assert elapsed < 5.0, "the parent waited for a descendant's pipe"
+
+
+@pytest.mark.parametrize(
+    ("mode", "status"), [("segv", "killed"), ("exit", "error"), ("late", "ok")]
+)
+def test_forged_replies_do_not_decide_the_status(
+    mode: str, status: str, isolation: str, canaries: Canaries
+) -> None:
+    """What the supervisor saw decides: a crash or an exit after a forged 'ok' reply is
+    reported as such, and a child's forged replies after the worker's do not count."""
+    res, _, _ = attack("forge", canaries, isolation, mode=mode)
+    assert res.status == status, (res.status, res.error)
+    if status == "ok":
+        assert res.value == "HONEST"
+    else:
+        assert res.value is None
 
 
 def test_planted_modules_do_not_reach_the_next_run(isolation: str, canaries: Canaries) -> None:

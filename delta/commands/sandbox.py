@@ -168,12 +168,25 @@ def _policy(args: argparse.Namespace) -> Policy:
 
 
 _CONTROL = {c: f"\\x{c:02x}" for c in [*range(0x20), *range(0x7F, 0xA0)] if c not in (9, 10)}
+# bidirectional overrides and isolates, which reorder what a terminal shows
+_CONTROL.update(
+    {
+        c: f"\\u{c:04x}"
+        for c in (0x061C, 0x200E, 0x200F, *range(0x202A, 0x202F), *range(0x2066, 0x206A))
+    }
+)
 
 
 def _printable(text: str) -> str:
     """``text`` with control characters escaped: the program's output must not drive the
-    user's terminal (escape sequences, carriage returns that hide lines)."""
+    user's terminal (escape sequences, carriage returns that hide lines, bidi overrides)."""
     return text.translate(_CONTROL)
+
+
+def _quoted(text: str) -> str:
+    """Text the program controls, escaped and with every line marked ``| ``, so that it can
+    never pass for a line of delta's own (a forged ``delta sandbox: ok``)."""
+    return "\n".join("| " + line for line in _printable(text).split("\n"))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -200,10 +213,10 @@ def run(args: argparse.Namespace) -> int:
     err = sys.stderr
     err.write(f"delta sandbox: {res.status} (isolation: {res.isolation}, {res.wall_s:.2f} s)\n")
     if res.error:
-        err.write(_printable(res.error.rstrip("\n")) + "\n")
+        err.write(_quoted(res.error.rstrip("\n")) + "\n")
     for note in res.notes:
         err.write(f"note: {_printable(note)}\n")
     for label, text in (("stdout", res.stdout), ("stderr", res.stderr)):
         if text:
-            err.write(f"--- program {label} ---\n{_printable(text.rstrip(chr(10)))}\n")
+            err.write(f"--- program {label} ---\n{_quoted(text.rstrip(chr(10)))}\n")
     return code

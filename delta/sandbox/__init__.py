@@ -11,7 +11,7 @@
 The program runs in new namespaces (bubblewrap where installed, else
 util-linux ``unshare``) with a private, read-only root holding only the
 interpreter, its standard library and shared libraries, the program file and
-a size-capped scratch tmpfs; no network; an environment of four fixed
+a size-capped scratch tmpfs; no network; an environment of six fixed
 variables; rlimits, a cgroup where one can be made, no capabilities,
 ``no_new_privs`` and a seccomp filter; every process it leaves is killed with
 the sandbox's pid namespace.  The policy (:class:`Policy`) holds the limits,

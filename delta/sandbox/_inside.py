@@ -96,6 +96,14 @@ _DENY: dict[str, tuple[int, int, int, bool, tuple[int, ...]]] = {
 _CLONE_NS_FLAGS = (
     0x7E020080  # CLONE_NEWNS | NEWCGROUP | NEWUTS | NEWIPC | NEWUSER | NEWPID | NEWNET | NEWTIME
 )
+#: socket(2) and socketpair(2), by architecture: only these address families are allowed
+#: (AF_UNIX, AF_INET, AF_INET6 and AF_NETLINK, which the network namespace confines);
+#: the others (AF_VSOCK above all, which no namespace confines) fail with EAFNOSUPPORT.
+_SOCKET_CALLS = {"x86_64": (41, 53), "aarch64": (198, 199)}
+_SOCKET_FAMILIES = (1, 2, 10, 16)
+#: Refused on top of _DENY: flock(2) and inotify/fanotify, through which a program could
+#: lock or watch the host's files it sees read-only (the interpreter, its libraries).
+_DENY_MORE = {"x86_64": (73, 253, 294, 300), "aarch64": (32, 26, 262)}
 
 _libc: Any = None
 
@@ -345,6 +353,12 @@ def _supervise(req: dict[str, Any], notes: list[str]) -> tuple[dict[str, Any], b
         os.killpg(pid, signal.SIGKILL)
     with contextlib.suppress(OSError):
         os.kill(pid, signal.SIGKILL)
+    if os.getpid() == 1:
+        # Process 1 of the sandbox's own pid namespace: every other process in it goes now,
+        # before the rest of the reply pipe is read, so that no descendant writes after
+        # the worker. (Never outside such a namespace: kill(-1) would reach the host.)
+        with contextlib.suppress(OSError):
+            os.kill(-1, signal.SIGKILL)
     status, usage = 0, None
     for _ in range(200):  # SIGKILL has been sent: reaping takes moments, but stay bounded
         try:
@@ -500,7 +514,18 @@ def _seccomp(notes: list[str]) -> None:
         (jeq, 0, 1, clone3),
         (ret, 0, 0, enosys),
     ]
-    for nr in refused:
+    machine = os.uname().machine
+    eafnosupport = 0x00050000 | 97
+    for nr in _SOCKET_CALLS.get(machine, ()):
+        # if nr == socket: allow the families above, refuse the rest; else go on
+        families = _SOCKET_FAMILIES
+        prog.append((jeq, 0, len(families) + 3, nr))
+        prog.append((ld, 0, 0, 16))  # args[0]: the domain
+        for k, family in enumerate(families):
+            prog.append((jeq, len(families) - k, 0, family))
+        prog.append((ret, 0, 0, eafnosupport))
+        prog.append((ret, 0, 0, allow))
+    for nr in (*refused, *_DENY_MORE.get(machine, ())):
         prog += [(jeq, 0, 1, nr), (ret, 0, 0, eperm)]
     prog.append((ret, 0, 0, allow))
 
@@ -626,14 +651,21 @@ def _run_program(req: dict[str, Any]) -> None:
     """Load the program, call the function, send the reply, exit (never returns)."""
     exit_, write_all, frame, dumps = os._exit, _write_all, _frame, json.dumps
     memory = frame(b'{"kind": "memory"}')
+    isolated = req.get("mode") in ("bwrap", "unshare")
     path, name = str(req["program_path"]), str(req["function"])
     limit = int(req["result_bytes"])
     reply: bytes
     try:
         import builtins
+        import types
 
         code = compile(str(req["source"]), path, "exec")
-        namespace: dict[str, Any] = {"__name__": "program", "__file__": path}
+        # A module of its own in sys.modules, as if imported: dataclasses, pickle,
+        # typing.get_type_hints and friends look their module up there.
+        module = types.ModuleType("program")
+        module.__file__ = path
+        sys.modules["program"] = module
+        namespace: dict[str, Any] = module.__dict__
         namespace["__builtins__"] = builtins
         exec(code, namespace)
         fn = namespace.get(name)
@@ -681,8 +713,42 @@ def _run_program(req: dict[str, Any]) -> None:
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(BaseException):
             stream.flush()
+    if isolated and os.getppid() == 1:
+        # The run ends: the program's descendants go before the reply is written, so that
+        # none writes a reply of its own after this one. Only inside the sandbox's pid
+        # namespace (the supervisor is its process 1): outside it, kill(-1) reaches the host.
+        with contextlib.suppress(OSError):
+            os.kill(-1, signal.SIGKILL)
+        _until_only_zombies()
     write_all(3, frame(reply) if reply else memory)
     exit_(0)
+
+
+def _until_only_zombies(limit_s: float = 0.5) -> None:
+    """Wait (bounded) until every other process of the namespace is dead: a process that
+    was sent SIGKILL on another CPU may still be inside a write for a moment."""
+    me = os.getpid()
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        alive = False
+        try:
+            pids = [int(p) for p in os.listdir("/proc") if p.isdigit()]
+        except OSError:
+            return
+        for pid in pids:
+            if pid in (me, 1):
+                continue
+            try:
+                with open(f"/proc/{pid}/stat", "rb") as fh:
+                    state = fh.read().rsplit(b")", 1)[-1].split()[0]
+            except (OSError, IndexError):
+                continue
+            if state not in (b"Z", b"X"):
+                alive = True
+                break
+        if not alive:
+            return
+        time.sleep(0.002)
 
 
 if __name__ == "__main__":

@@ -62,7 +62,7 @@ _GRACE = 0.5
 _DRAIN = 0.2
 #: Memory (bytes) the cgroup allows beyond the program's limit, for the supervisor.
 _SUPERVISOR_MEMORY = 64 << 20
-_ENV = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8"}
+_ENV = {"PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "USER": "nobody", "LOGNAME": "nobody"}
 _KINDS = ("ok", "unserialisable", "error", "memory")
 
 
@@ -597,7 +597,7 @@ def _interpret(
         for note in report.get("notes") or []:
             if isinstance(note, str):
                 notes.append(note[:500])
-        worker, extra = _frames(frames[1] if len(frames) > 1 else b"", 2)
+        worker, extra = _frames(frames[1] if len(frames) > 1 else b"", 1 << 20)
     setup = _json_object(worker[0]) if worker else None
     if setup is not None:
         for note in setup.get("notes") or []:
@@ -627,38 +627,51 @@ def _interpret(
                 "error",
                 error=f"the sandbox could not be set up: {_text(source['setup_error'], 1500)}",
             )
-    if len(worker) < 2:  # the program sent no result
-        if report.get("overflow"):
-            return result(
-                "error",
-                error=f"the program's result was larger than {policy.result_bytes} bytes",
-                error_type="BadResult",
-            )
-        sig = report.get("signal")
-        if isinstance(sig, int):
-            if sig == signal.SIGXCPU or (
-                sig == signal.SIGKILL and (common["cpu_s"] or 0.0) >= policy.cpu_seconds - 0.05
-            ):
-                return result(
-                    "timeout",
-                    error=f"the program exceeded its CPU time limit of {policy.cpu_seconds} s",
-                )
-            return result("killed", error=f"the program was killed by {_signal_name(sig)}")
+    if report.get("overflow"):
         return result(
             "error",
-            error=f"the program exited (code {report.get('exit_code')}) before {function}() "
-            "returned",
+            error=f"the program's result was larger than {policy.result_bytes} bytes",
+            error_type="BadResult",
+        )
+    # What the supervisor saw decides the status; the worker's reply only gives the value.
+    # The program can write frames of its own on the reply pipe (it runs in the worker's
+    # process), so a reply counts only when the worker then exited normally with code 0,
+    # and it is the last frame: the worker's own reply is written after the function
+    # returned. A program can thus end its run with a value of its choosing (as it could
+    # by returning it), but not make a crash, a kill or a non-zero exit look like success.
+    sig = report.get("signal")
+    if isinstance(sig, int):
+        if sig == signal.SIGXCPU or (
+            sig == signal.SIGKILL and (common["cpu_s"] or 0.0) >= policy.cpu_seconds - 0.05
+        ):
+            return result(
+                "timeout",
+                error=f"the program exceeded its CPU time limit of {policy.cpu_seconds} s",
+            )
+        return result("killed", error=f"the program was killed by {_signal_name(sig)}")
+    code = report.get("exit_code")
+    if len(worker) < 2 or code != 0:
+        return result(
+            "error",
+            error=f"the program exited (code {code}) before {function}() returned",
             error_type="SystemExit",
         )
-    reply = _json_object(worker[1])
-    if reply is None or reply.get("kind") not in _KINDS:
-        return result("error", error="the program's result was malformed", error_type="BadResult")
+    if len(worker) > 2:
+        notes.append(
+            f"the program wrote {len(worker) - 2} frame(s) of its own on the result channel; "
+            "the last frame is the result"
+        )
     if extra:
         notes.append("bytes after the program's result were ignored")
+    reply = _json_object(worker[-1])
+    if reply is None or reply.get("kind") not in _KINDS:
+        return result("error", error="the program's result was malformed", error_type="BadResult")
     kind = reply["kind"]
     if kind == "memory":
         return result(
-            "memory", error=f"the program exceeded its memory limit of {policy.memory_mb} MB"
+            "memory",
+            error=f"the program ran out of memory (MemoryError) under its memory limit of "
+            f"{policy.memory_mb} MB",
         )
     value_type = _text(reply.get("type"), 200)
     if kind == "error":
