@@ -23,12 +23,17 @@ def attack(mode="segv", **kw):
     if mode == "exit":
         os._exit(3)
     if mode == "late":
-        if os.fork() == 0:  # a child floods forged replies while the worker returns
-            while True:
+        if os.fork() == 0:  # a child writes forged replies while the worker returns
+            # A bounded number (about 120 kB, under the result cap on any machine), then it
+            # waits to be killed: how many it writes before the worker's reply depends on
+            # the machine's speed, and must not change the outcome.
+            for _ in range(2000):
                 try:
                     os.write(3, fake)
                 except OSError:
                     os._exit(0)
+            while True:
+                time.sleep(1)
         time.sleep(0.05)
         return "HONEST"
     return "unknown mode"
