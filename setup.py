@@ -71,4 +71,41 @@ def _ext_modules() -> list[Any]:
         return []
 
 
-setup(ext_modules=_ext_modules(), cmdclass={"build_ext": _OptionalBuildExt})
+#: Runtime dependencies (``pyproject.toml`` declares them dynamic).
+DEPENDENCIES = [
+    "pydantic>=2.5",
+    "pyparsing>=3.1",
+    "networkx>=3.0",
+    "jinja2>=3.1",
+    "litellm>=1.40",
+    "mypy_extensions>=1.0",
+    # delta.evaluation: Wilson intervals and exact McNemar tests; the progress display
+    "scipy>=1.11",
+    "tqdm>=4.66",
+]
+
+
+def _librt_requirement(compiled: bool) -> str:
+    """The runtime library of mypyc's native-int vectors, as the install needs it.
+
+    Compiled code is tied to the ``librt`` it was built against (its native
+    interface may change between releases), so a compiled build pins that
+    version; a pure-Python build only needs some ``librt`` (from source the
+    planner does not even import it).
+    """
+    if compiled:
+        try:
+            from importlib.metadata import version
+
+            return f"librt=={version('librt')}"
+        except Exception as exc:  # librt not importable in the build environment
+            print(f"delta: cannot read the build's librt version ({exc})", file=sys.stderr)
+    return "librt>=0.16"
+
+
+_EXTENSIONS = _ext_modules()
+setup(
+    ext_modules=_EXTENSIONS,
+    cmdclass={"build_ext": _OptionalBuildExt},
+    install_requires=[*DEPENDENCIES, _librt_requirement(bool(_EXTENSIONS))],
+)

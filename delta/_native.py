@@ -117,6 +117,123 @@ class _SourceFinder(importlib.abc.MetaPathFinder):
         return importlib.util.spec_from_file_location(fullname, source, loader=loader)
 
 
+class _GuardedLoader(importlib.abc.Loader):
+    """Loads a compiled module, or its source when the compiled file does not load.
+
+    A compiled module can fail to load although it is there: its runtime
+    library (``librt``) was upgraded or downgraded after the build, a shared
+    library is missing, the file is from another build.  Then the first such
+    failure switches every planner module not yet loaded to its source, with
+    one warning, as long as no compiled module already loaded imports one of
+    them (compiled modules call each other's compiled code directly, so such
+    a pair cannot be mixed); then the import fails with an
+    :class:`ImportError` that says so.
+    """
+
+    def __init__(self, fullname: str, path: str) -> None:
+        self._ext = importlib.machinery.ExtensionFileLoader(fullname, path)
+        self.fell_back = False
+
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType | None:
+        if _state.get("_fallback"):
+            self.fell_back = True
+            return None
+        try:
+            return self._ext.create_module(spec)
+        except Exception as exc:
+            # Compiled code calls the compiled code of the modules it imports
+            # directly; those that could reach a module about to run from
+            # source make the switch unsafe.
+            later = {n for n in COMPILED_MODULES if n not in sys.modules or n == spec.name}
+            loaded = [
+                n
+                for n in COMPILED_MODULES
+                if n in sys.modules and n != spec.name and _imports(n) & later
+            ]
+            if loaded:
+                raise ImportError(
+                    f"delta: compiled module {spec.name} does not load ({exc}) while "
+                    f"{', '.join(loaded)} already run compiled; reinstall delta "
+                    f"(`pip install -e .`) or set {ENV_VAR}=1"
+                ) from exc
+            _fall_back(f"the compiled {spec.name} does not load ({type(exc).__name__}: {exc})")
+            self.fell_back = True
+            return None
+
+    def exec_module(self, module: ModuleType) -> None:
+        if not self.fell_back:
+            self._ext.exec_module(module)
+            return
+        source, _ = _paths(module.__name__)
+        loader = _SourceLoader(module.__name__, str(source))
+        module.__file__ = str(source)
+        module.__loader__ = loader
+        if module.__spec__ is not None:
+            module.__spec__.loader = loader
+            module.__spec__.origin = str(source)
+        loader.exec_module(module)
+
+
+class _GuardedFinder(importlib.abc.MetaPathFinder):
+    """Finds the compiled planner modules, each with a :class:`_GuardedLoader`."""
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self._names = frozenset(names)
+
+    def find_spec(
+        self,
+        fullname: str,
+        path: Sequence[str] | None,
+        target: ModuleType | None = None,
+    ) -> importlib.machinery.ModuleSpec | None:
+        if fullname not in self._names:
+            return None
+        _, compiled = _paths(fullname)
+        if not compiled:
+            return None
+        loader = _GuardedLoader(fullname, str(compiled[0]))
+        return importlib.util.spec_from_file_location(fullname, compiled[0], loader=loader)
+
+
+def _imports(name: str) -> frozenset[str]:
+    """The compiled modules that module ``name`` imports, directly or not (read from source)."""
+    import ast
+
+    got: set[str] = set()
+    todo = [name]
+    while todo:
+        source, _ = _paths(todo.pop())
+        try:
+            tree = ast.parse(source.read_text(encoding="utf-8"))
+        except (OSError, SyntaxError, ValueError):
+            return frozenset(COMPILED_MODULES)  # unknown: assume the worst
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            for n in names:
+                if n in COMPILED_MODULES and n not in got:
+                    got.add(n)
+                    todo.append(n)
+    return frozenset(got)
+
+
+def _fall_back(reason: str) -> None:
+    """Run every planner module from source from now on, with one warning."""
+    warnings.warn(
+        f"delta: {reason}; running the pure-Python planner (same results, slower). "
+        f"Reinstall delta (`pip install -e .`) to rebuild it, or set {ENV_VAR}=1 "
+        "to silence this.",
+        RuntimeWarning,
+        stacklevel=2,
+    )
+    _state["_fallback"] = reason
+    for name in COMPILED_MODULES:
+        _state[name] = f"source ({reason})"
+
+
 def _stale() -> list[str]:
     """Compiled modules older than their sources.
 
@@ -172,6 +289,8 @@ def activate() -> None:
         return
     for name in COMPILED_MODULES:
         _state[name] = "compiled" if name in have else "source (not compiled)"
+    if not any(n in sys.modules for n in COMPILED_MODULES):
+        sys.meta_path.insert(0, _GuardedFinder(have))
 
 
 def status() -> dict[str, str]:
@@ -180,7 +299,7 @@ def status() -> dict[str, str]:
     For a module already imported, the answer is read off the loaded module.
     """
     activate()
-    out = dict(_state)
+    out = {k: v for k, v in _state.items() if k in COMPILED_MODULES}
     for name in COMPILED_MODULES:
         mod = sys.modules.get(name)
         if mod is not None and is_compiled(mod):
@@ -203,7 +322,10 @@ def checkpoint() -> None:
 
 def is_compiled(module: ModuleType) -> bool:
     """True if ``module`` was loaded from an extension module."""
-    return isinstance(getattr(module, "__loader__", None), importlib.machinery.ExtensionFileLoader)
+    loader = getattr(module, "__loader__", None)
+    if isinstance(loader, _GuardedLoader):
+        return not loader.fell_back
+    return isinstance(loader, importlib.machinery.ExtensionFileLoader)
 
 
 activate()

@@ -53,7 +53,7 @@ def test_plan_prints_ipc_plan(files: tuple[str, str], capsys: pytest.CaptureFixt
     assert main(["plan", *files]) == 0
     out = capsys.readouterr().out
     lines = out.strip().splitlines()
-    assert lines == ["(pick b0 r1)", "(move r1 r2)", "(drop b0 r2)", "; cost = 3"]
+    assert lines == ["(pick b0 r1)", "(move r1 r2)", "(drop b0 r2)", "; cost = 3 (unit cost)"]
     assert read_plan(out).cost == 3
 
 
@@ -149,14 +149,17 @@ def test_plan_solved_has_no_cause(
     assert out["unsolvable_because"] == [] and out["unsolvable_causes"] == []
 
 
-def test_plan_timeout_exit_12(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_plan_timeout_exit_23(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     d = tmp_path / "d.pddl"
     p = tmp_path / "p.pddl"
     d.write_text(DOMAIN)
     p.write_text(_problem(n_boxes=14))
     code = main(["plan", str(d), str(p), "--heuristic", "blind", "--timeout", "0.3", "--json"])
-    assert code == 12
-    assert json.loads(capsys.readouterr().out)["status"] == "timeout"
+    assert code == 23  # Fast Downward's "search out of time"
+    got = json.loads(capsys.readouterr().out)
+    assert got["status"] == "timeout"
+    assert (got["limit"], got["phase"]) == ("time", "search")
+    assert got["message"] == "time limit of 0.3 s reached while searching"
 
 
 def test_plan_bad_input_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -125,6 +125,25 @@ _NUMERIC = re.compile(
 _SPACE = re.compile(r"\s*")
 _SYMBOL = re.compile(r"\??[^\s();?]+|\?")
 _INT = re.compile(r"[-+]?\d+$")
+#: Floats from here up do not hold every integer exactly.
+_EXACT_FLOAT = 2.0**53
+
+
+def number_value(text: str) -> int | float:
+    """The value of a PDDL number: an int for digits alone, else a float.
+
+    A decimal whose fraction is zero and whose value a float would round
+    (``100000000000000000000000.0``) is that integer, so costs stay exact.
+    """
+    if _INT.match(text):
+        return int(text)
+    value = float(text)
+    whole, _, frac = text.partition(".")
+    if abs(value) >= _EXACT_FLOAT and not frac.strip("0"):
+        return int(whole)
+    return value
+
+
 _SPECIAL = frozenset({"=", "not", "at", "and", "or", "forall", "exists", "when", "imply"})
 
 
@@ -182,7 +201,7 @@ def _read_init(src: Source, loc: int) -> tuple[BulkInit, int]:
             if (":" not in rest and "-" not in rest) or _args_ok(args):
                 at, fat = m.start(1), m.start(2)
                 num = m.group(5)
-                value: int | float = int(num) if _INT.match(num) else float(num)
+                value = number_value(num)
                 i = bisect_right(starts, fat) - 1
                 fl = FunctionTerm(
                     m.group(3), tuple(args), new_loc(file, i + 1, fat - starts[i] + 1)

@@ -77,9 +77,8 @@ class _Checker:
         self.domain = domain
         self.src = src
         self.diags: list[Diagnostic] = []
-        self.types: dict[str, str] = {}
-        for t in domain.types:
-            self.types.setdefault(t.name, t.parent)
+        # type -> its parents (a type declared under several parents has them all)
+        self.types: dict[str, tuple[str, ...]] = domain.type_parents()
         self.known_types = set(self.types) | {"object"}
         self.predicates: dict[str, PredicateDef] = {}
         for p in domain.predicates:
@@ -125,13 +124,7 @@ class _Checker:
     def ancestors(self, t: str) -> frozenset[str]:
         got = self._ancestors.get(t)
         if got is None:
-            chain = {t}
-            cur = t
-            while cur in self.types and self.types[cur] not in chain:
-                cur = self.types[cur]
-                chain.add(cur)
-            chain.add("object")
-            got = frozenset(chain)
+            got = frozenset(self.domain.supertypes(t))
             self._ancestors[t] = got
         return got
 
@@ -172,11 +165,17 @@ class _Checker:
 
     def check_domain(self) -> None:
         d = self.domain
-        seen: dict[str, Loc | None] = {}
+        seen: set[tuple[str, str]] = set()
         for t in d.types:
-            if t.name in seen:
-                self.report(t.loc, f"type '{t.name}' is declared twice", "each type once")
-            seen[t.name] = t.loc
+            # A type may be listed under several parents (it is a subtype of
+            # each, as Fast Downward reads it); the same pair twice is a slip.
+            if (t.name, t.parent) in seen:
+                self.report(
+                    t.loc,
+                    f"type '{t.name}' is declared twice with parent '{t.parent}'",
+                    "each type once per parent",
+                )
+            seen.add((t.name, t.parent))
         for t in d.types:
             if t.parent not in self.known_types:
                 self.report(
@@ -185,14 +184,11 @@ class _Checker:
                     f"{_did_you_mean(t.parent, self.known_types)}",
                     "a declared type (or object)",
                 )
+        reported: set[str] = set()
         for t in d.types:
-            cur, chain = t.name, {t.name}
-            while cur in self.types:
-                cur = self.types[cur]
-                if cur in chain:
-                    self.report(t.loc, f"type '{t.name}' is its own ancestor (cycle)", None)
-                    break
-                chain.add(cur)
+            if t.name not in reported and t.name in self.ancestors(t.parent):
+                reported.add(t.name)
+                self.report(t.loc, f"type '{t.name}' is its own ancestor (cycle)", None)
         self.check_decls(d.constants, "constant")
         self._dups((p.name, p.loc) for p in d.predicates)("predicate")
         for p in d.predicates:

@@ -99,7 +99,10 @@ def _loc() -> Loc | None:
 
 @dataclass(frozen=True, slots=True)
 class TypeDef:
-    """A declared type and its parent type (``object`` when none is given)."""
+    """A declared type and its parent type (``object`` when none is given).
+
+    A type declared under several parents has one :class:`TypeDef` per parent.
+    """
 
     name: str
     parent: str = "object"
@@ -362,22 +365,35 @@ class Domain:
                 return a
         return None
 
-    def type_parents(self) -> dict[str, str]:
-        """Mapping of each declared type to its parent (``object`` maps to nothing)."""
-        return {t.name: t.parent for t in self.types}
+    def type_parents(self) -> dict[str, tuple[str, ...]]:
+        """Each declared type and its parents, in declaration order.
+
+        A type listed more than once under different parents (IPC 2006
+        Storage declares ``area - object`` and ``area - surface``) is a
+        subtype of all of them, as Fast Downward's translator reads it.
+        """
+        out: dict[str, tuple[str, ...]] = {}
+        for t in self.types:
+            got = out.get(t.name, ())
+            if t.parent not in got:
+                out[t.name] = (*got, t.parent)
+        return out
 
     def supertypes(self, type_name: str) -> tuple[str, ...]:
         """``type_name`` and all its ancestors, nearest first, ending in ``object``."""
         parents = self.type_parents()
         chain = [type_name]
         seen = {type_name}
-        cur = type_name
-        while cur in parents and parents[cur] not in seen:
-            cur = parents[cur]
-            chain.append(cur)
-            seen.add(cur)
-        if "object" not in seen:
-            chain.append("object")
+        i = 0
+        while i < len(chain):
+            for p in parents.get(chain[i], ()):
+                if p not in seen:
+                    seen.add(p)
+                    chain.append(p)
+            i += 1
+        if "object" in seen:
+            chain.remove("object")
+        chain.append("object")
         return tuple(chain)
 
     @property

@@ -54,7 +54,7 @@ from delta.errors import (
     PDDLSyntaxError,
     UnsupportedRequirementError,
 )
-from delta.pddl._grammar import BulkInit, parse_skeleton
+from delta.pddl._grammar import BulkInit, number_value, parse_skeleton
 from delta.pddl._sexpr import MAX_DEPTH, SList, Source, read
 from delta.pddl.checker import _check_domain, _check_problem
 from delta.pddl.model import (
@@ -130,7 +130,6 @@ _FORMULA_HEADS = frozenset(
 _EFFECT_HEADS = frozenset(
     {"and", "not", "when", "forall", "increase", "or", "exists", "imply", "="} | _NUMERIC_EFFECTS
 )
-_INT = re.compile(r"[-+]?\d+$")
 _FLOAT = re.compile(r"[-+]?(\d+\.\d*|\.\d+|\d+)$")
 _NAME_ERR_CHARS = frozenset("?:")
 
@@ -289,11 +288,8 @@ class _Builder:
         return node
 
     def number(self, node: Node, offset: int) -> int | float:
-        if isinstance(node, str):
-            if _INT.match(node):
-                return int(node)
-            if _FLOAT.match(node):
-                return float(node)
+        if isinstance(node, str) and _FLOAT.match(node):
+            return number_value(node)
         self.fail(offset, f"expected a number, found '{self.show(node, offset)}'", "a number")
 
     def slist(self, node: Node, offset: int, what: str) -> SList:

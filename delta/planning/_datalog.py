@@ -24,7 +24,13 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from delta.planning.limits import poll
+
 Args = tuple[str, ...]
+
+# Joins, new facts and queue pops between two limit checks, minus one (a
+# check is a pure-Python call, so it also lets signal handlers run).
+_POLL_MASK = 4095
 
 # Step kinds
 _LOOK = 0  # iterate the bucket of an index (some positions bound)
@@ -332,6 +338,8 @@ class Engine:
                 return
             rel.add(args)
             lst.append(args)
+            if not len(lst) & _POLL_MASK:
+                poll()
             if per:
                 for positions, index in per.items():
                     key = tuple([args[p] for p in positions])
@@ -353,29 +361,39 @@ class Engine:
 
             def nxt(b: list[Any], out: list[Args]) -> None:
                 out.append(())
+                if not len(out) & _POLL_MASK:
+                    poll()
 
         elif len(head) == 1:
             h0 = head[0]
 
             def nxt(b: list[Any], out: list[Args]) -> None:
                 out.append((b[h0],))
+                if not len(out) & _POLL_MASK:
+                    poll()
 
         elif len(head) == 2:
             h0, h1 = head
 
             def nxt(b: list[Any], out: list[Args]) -> None:
                 out.append((b[h0], b[h1]))
+                if not len(out) & _POLL_MASK:
+                    poll()
 
         elif len(head) == 3:
             h0, h1, h2 = head
 
             def nxt(b: list[Any], out: list[Args]) -> None:
                 out.append((b[h0], b[h1], b[h2]))
+                if not len(out) & _POLL_MASK:
+                    poll()
 
         else:
 
             def nxt(b: list[Any], out: list[Args]) -> None:
                 out.append(tuple([b[s] for s in head]))
+                if not len(out) & _POLL_MASK:
+                    poll()
 
         for step in reversed(steps):
             nxt = self._compile_step(step, nxt)
@@ -565,6 +583,8 @@ class Engine:
     ) -> None:
         if i == n:
             out.append(b[:])
+            if not len(out) & _POLL_MASK:
+                poll()
             return
         step = steps[i]
         kind = step[0]
@@ -605,7 +625,11 @@ class Engine:
             fire(())
         queue = self.queue
         triggers = self._trigger_fns
+        popped = 0
         while queue:
             pred, args = queue.pop()
+            popped += 1
+            if not popped & _POLL_MASK:
+                poll()
             for fire in triggers.get(pred, ()):
                 fire(args)

@@ -46,6 +46,7 @@ import itertools
 import operator
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from fractions import Fraction
 from typing import Any, NamedTuple
 
 from delta.errors import GroundingError, UnsupportedFeatureError
@@ -70,6 +71,7 @@ from delta.planning._invariants import (
     pruning_invariants,
     relaxed_reachable,
 )
+from delta.planning.limits import poll
 from delta.planning.normalize import (
     TYPE_PREFIX,
     NormalAction,
@@ -737,7 +739,9 @@ class _Grounder:
             return 0
         if not self.task.uses_costs:
             return 1
-        total: int | float = 0
+        # Summed exactly (a float term as the exact binary fraction it holds),
+        # so any integer cost stays exact, whatever its size.
+        total: int | Fraction = 0
         for c in act.costs:
             if isinstance(c, FunctionTerm):
                 term = FunctionTerm(c.name, tuple(b.get(t, t) for t in c.args))
@@ -746,12 +750,23 @@ class _Grounder:
                     raise GroundingError(
                         f"action {act.name!r}: the cost {term} has no value in the problem's :init"
                     )
-                total += val
             else:
-                total += c
-        if total < 0 or (isinstance(total, float) and not total.is_integer()):
+                val = c
+            if isinstance(val, float):
+                if abs(val) >= 2.0**53:
+                    # The parser reads an integral decimal this large as an int,
+                    # so this one had a fraction the float has rounded away.
+                    raise UnsupportedFeatureError(
+                        f"action {act.name!r}: cost term {val!r} is not an integer "
+                        "(a number this large with a fractional part)"
+                    )
+                total += Fraction(val)
+            else:
+                total += val
+        if total < 0 or (isinstance(total, Fraction) and total.denominator != 1):
+            shown = float(total) if isinstance(total, Fraction) else total
             raise UnsupportedFeatureError(
-                f"action {act.name!r}: cost {total} is not a non-negative integer"
+                f"action {act.name!r}: cost {shown} is not a non-negative integer"
             )
         return int(total)
 
@@ -851,6 +866,7 @@ class _Grounder:
         n_facts = len(facts)
         schemas = self.task.actions
         for k, act in enumerate(schemas):
+            poll()
             bindings = self.engine.rel.get(self.act_pred[k], set())
             cached = _ops_cache.get(id(act))
             if (
@@ -896,7 +912,9 @@ class _Grounder:
             args_of = plan.args_of
             fixed_cost = plan.fixed_cost
             need_binding = bool(residual or complex_effects or fixed_cost is None)
-            for tup in sorted(self.engine.rel.get(self.act_pred[k], ())):
+            for count, tup in enumerate(sorted(self.engine.rel.get(self.act_pred[k], ()))):
+                if not count & 4095:
+                    poll()
                 ext = tup + consts if consts else tup
                 ok = True
                 for kind, get, positive, rel in checks:
@@ -1284,6 +1302,7 @@ class _Grounder:
     def instantiate_axioms(self) -> list[GroundAxiom]:
         axioms: list[GroundAxiom] = []
         for k, ax in enumerate(self.task.axioms):
+            poll()
             names = [p.name for p in ax.params]
             parts = _parts(ax.body)
             for tup in sorted(self.engine.rel.get(self.ax_pred[k], ())):
@@ -1365,14 +1384,18 @@ def ground(domain: Domain, problem: Problem) -> GroundTask:
     grounded (e.g. an action cost without a value) and
     :class:`~delta.errors.UnsupportedFeatureError` for unsupported features
     (non-stratifiable axioms, numeric effects other than ``total-cost``).
-    The result's :attr:`GroundTask.stats` holds timings and counts.
+    The result's :attr:`GroundTask.stats` holds timings and counts.  Under
+    an active :class:`~delta.planning.limits.Budget` the long loops check
+    its limits and raise :class:`~delta.planning.limits.LimitReached`.
     """
     t0 = time.perf_counter()
     norm = normalize(domain, problem)
+    poll()
     t1 = time.perf_counter()
     g = _Grounder(norm)
     g.build_rules()
     g.engine.run()
+    poll()
     t2 = time.perf_counter()
     g.assign_facts()
     relaxed = sum(len(g.engine.rel.get(p, ())) for p in g.act_pred)

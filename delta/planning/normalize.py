@@ -142,24 +142,35 @@ class NormalTask:
     uses_costs: bool
 
     def objects_of(self, types: tuple[str, ...]) -> tuple[str, ...]:
-        """Objects (and constants) of any of ``types``, in declaration order."""
-        parents = dict(self.type_parents)
+        """Objects (and constants) of any of ``types``, in declaration order.
+
+        A type may have several parents (one ``type_parents`` pair each); an
+        object is of a type if the type is among the ancestors of its own.
+        """
+        parents: dict[str, list[str]] = {}
+        for t, p in self.type_parents:
+            parents.setdefault(t, []).append(p)
         wanted = set(types)
+        if "object" in wanted:
+            return tuple(name for name, _ in self.objects)
         is_wanted: dict[str, bool] = {}  # declared type -> it or an ancestor is wanted
         out = []
         for name, otypes in self.objects:
             for t in otypes:
                 hit = is_wanted.get(t)
                 if hit is None:
-                    seen: set[str] = set()
-                    cur: str | None = t
+                    seen = {t}
+                    todo = [t]
                     hit = False
-                    while cur is not None and cur not in seen:
+                    while todo:
+                        cur = todo.pop()
                         if cur in wanted:
                             hit = True
                             break
-                        seen.add(cur)
-                        cur = parents.get(cur, "object" if cur != "object" else None)
+                        for p in parents.get(cur, ()):
+                            if p not in seen:
+                                seen.add(p)
+                                todo.append(p)
                     is_wanted[t] = hit
                 if hit:
                     out.append(name)

@@ -73,13 +73,19 @@ class Plan:
         """The steps as ``"(action arg ...)"`` strings."""
         return [str(s) for s in self.steps]
 
-    def to_text(self) -> str:
-        """IPC plan text: one step a line, then ``; cost = N``."""
+    def to_text(self, *, unit_cost: bool | None = None) -> str:
+        """IPC plan text: one step a line, then ``; cost = N``.
+
+        With ``unit_cost`` given, the last line says which, as IPC plan files
+        (and Fast Downward's) do: ``; cost = N (unit cost)`` or
+        ``; cost = N (general cost)``.
+        """
         lines = self.to_strings()
         cost = self.cost if self.cost is not None else len(self.steps)
         if isinstance(cost, float) and cost.is_integer():
             cost = int(cost)
-        lines.append(f"; cost = {cost}")
+        kind = "" if unit_cost is None else (" (unit cost)" if unit_cost else " (general cost)")
+        lines.append(f"; cost = {cost}{kind}")
         return "\n".join(lines) + "\n"
 
     def __add__(self, other: Plan) -> Plan:
@@ -127,8 +133,9 @@ def read_plan(source: str | os.PathLike[str], *, filename: str | None = None) ->
     for lineno, raw in enumerate(text.splitlines(), start=1):
         m_cost = _COST.match(raw)
         if m_cost:
-            value = float(m_cost.group(1))
-            cost = int(value) if value.is_integer() else value
+            whole, _, frac = m_cost.group(1).partition(".")
+            # An integer stays exact, whatever its size.
+            cost = float(m_cost.group(1)) if frac.strip("0") else int(whole)
             continue
         line = raw.split(";", 1)[0]
         if not line.strip():

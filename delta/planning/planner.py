@@ -24,9 +24,9 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 from delta.errors import PipelineError, UnsupportedFeatureError
 from delta.pddl.model import (
@@ -46,7 +46,11 @@ from delta.planning.plan import Plan
 from delta.planning.search import SearchResult, SearchStatus, astar, gbfs
 from delta.planning.task import GroundTask
 
+if TYPE_CHECKING:
+    from delta.planning.limits import Budget, LimitReached
+
 __all__ = [
+    "AnytimePlan",
     "NativePlanner",
     "PlanResult",
     "PlanStatus",
@@ -101,6 +105,30 @@ class PlanTimes:
         }
 
 
+@dataclass(frozen=True, slots=True)
+class AnytimePlan:
+    """One plan found by anytime search: its cost, when, by which search, and if proven optimal."""
+
+    plan: Plan
+    cost: int
+    time: float
+    """Seconds since the search started."""
+    search: str
+    """E.g. ``"gbfs-ff"``, ``"wastar-2-lmcut"``, ``"astar-lmcut"``."""
+    optimal: bool = False
+    """True once no cheaper plan exists (the last plan of a finished anytime search)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"cost": ..., "length": ..., "time": ..., "search": ..., "optimal": ...}``."""
+        return {
+            "cost": self.cost,
+            "length": len(self.plan),
+            "time": self.time,
+            "search": self.search,
+            "optimal": self.optimal,
+        }
+
+
 def _json_number(x: int | float | None) -> int | float | None:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return None
@@ -130,6 +158,14 @@ class PlanResult:
     times: PlanTimes = field(default_factory=PlanTimes)
     planner: str = ""
     message: str = ""
+    limit: str | None = None
+    """For a limit stop: ``"time"``, ``"memory"`` or ``"expansions"`` (else ``None``)."""
+    phase: str | None = None
+    """For a limit stop: the phase it came in, ``"parse"``, ``"ground"`` or ``"search"``."""
+    compiled: bool | None = None
+    """Whether the compiled search ran (``None`` for planners that do not say)."""
+    plans: tuple[AnytimePlan, ...] = ()
+    """Anytime search: every plan found, in order, the last one the best."""
 
     @property
     def solved(self) -> bool:
@@ -156,6 +192,10 @@ class PlanResult:
             "time": self.times.to_dict(),
             "planner": self.planner,
             "message": self.message,
+            "limit": self.limit,
+            "phase": self.phase,
+            "compiled": self.compiled,
+            "anytime": [p.to_dict() for p in self.plans],
         }
 
 
@@ -216,11 +256,20 @@ class NativePlanner:
     ``search`` is ``"astar"`` or ``"gbfs"``; ``heuristic`` a key of
     :data:`delta.planning.heuristics.HEURISTICS` (``"lmcut"``, ``"hmax"``,
     ``"ff"``, ``"blind"``).  Plans from A* with an admissible heuristic are
-    reported ``SOLVED_OPTIMALLY``.  ``node_limit`` caps the expansions;
-    ``pruning`` names an optimality-preserving pruning of
+    reported ``SOLVED_OPTIMALLY``.  ``node_limit`` caps the expansions (of
+    each search); ``pruning`` names an optimality-preserving pruning of
     :func:`delta.planning.stubborn.make_pruning` (``"none"``, ``"sss"``, ...)
     or ``"orbit"``: A* merges states that are symmetric under interchangeable
     objects (orbit search; GBFS ignores it).
+
+    ``anytime=True`` finds a first plan fast and improves it until the time
+    limit: greedy best-first search with FF, then weighted A* (``f = g +
+    2 h``) with ``heuristic`` for a cheaper plan, then A* with ``heuristic``
+    bounded by the best cost, which either finds an optimal plan or proves
+    the best one optimal (with an admissible heuristic).  Every plan found
+    is in :attr:`PlanResult.plans`; ``on_plan`` (given to :meth:`solve`) is
+    called with each as it comes.  A run stopped by its time limit after a
+    plan was found returns the best plan (``SOLVED``, not proven optimal).
     """
 
     def __init__(
@@ -230,6 +279,7 @@ class NativePlanner:
         *,
         node_limit: int | None = None,
         pruning: str = "none",
+        anytime: bool = False,
     ) -> None:
         if search not in _SEARCHES:
             raise PipelineError(
@@ -245,15 +295,20 @@ class NativePlanner:
             )
         self.node_limit = node_limit
         self.pruning = pruning
+        self.anytime = anytime
 
     @property
     def name(self) -> str:
-        """``native-<search>-<heuristic>`` (``-<pruning>`` appended when pruning)."""
-        base = f"native-{self.search}-{self.heuristic}"
+        """``native-<search>-<heuristic>`` (``-<pruning>`` appended when pruning).
+
+        Anytime search is ``native-anytime-<heuristic>``.
+        """
+        base = f"native-{'anytime' if self.anytime else self.search}-{self.heuristic}"
         return base if self.pruning == "none" else f"{base}-{self.pruning}"
 
     def __repr__(self) -> str:
-        return f"NativePlanner(search={self.search!r}, heuristic={self.heuristic!r})"
+        extra = ", anytime=True" if self.anytime else ""
+        return f"NativePlanner(search={self.search!r}, heuristic={self.heuristic!r}{extra})"
 
     def solve(
         self,
@@ -262,31 +317,53 @@ class NativePlanner:
         *,
         time_limit: float | None = None,
         memory_limit_mb: float | None = None,
+        on_plan: Callable[[AnytimePlan], None] | None = None,
     ) -> PlanResult:
         """Parse (when given paths), ground and search; see :class:`PlanResult`.
 
-        ``time_limit`` (seconds) covers grounding and search; parse errors
-        raise :class:`~delta.errors.InputError`.
+        ``time_limit`` (seconds) and ``memory_limit_mb`` (resident memory of
+        the process, in MB of 2**20 bytes) hold in every phase: parsing (of
+        paths), grounding and search are checked as they go, and a stop is a
+        ``TIMEOUT`` or ``MEMORY_LIMIT`` result whose :attr:`PlanResult.limit`
+        and :attr:`PlanResult.phase` say which limit and where.  Running out
+        of memory without a limit is a ``MEMORY_LIMIT`` stop too.  Parse
+        errors raise :class:`~delta.errors.InputError`.  ``on_plan`` gets
+        each plan of an anytime search as it is found.
         """
-        t0 = time.perf_counter()
-        dom = _load_domain(domain)
-        prob = _load_problem(problem, dom)
-        t1 = time.perf_counter()
-        from delta.planning.grounding import ground
+        from delta.planning.limits import Budget, LimitReached
 
-        try:
-            task = ground(dom, prob)
-        except UnsupportedFeatureError as e:
+        budget = Budget(time_limit, memory_limit_mb)
+        t0 = budget.start
+        t1 = t2 = t0
+        with budget.active():
+            try:
+                dom = _load_domain(domain)
+                prob = _load_problem(problem, dom)
+                budget.check()
+                t1 = time.perf_counter()
+                budget.phase = "ground"
+                from delta.planning.grounding import ground
+
+                task = ground(dom, prob)
+                budget.check()
+            except UnsupportedFeatureError as e:
+                t2 = time.perf_counter()
+                return PlanResult(
+                    PlanStatus.UNSUPPORTED,
+                    times=PlanTimes(t1 - t0, t2 - t1, 0.0, t2 - t0),
+                    planner=self.name,
+                    message=str(e),
+                )
+            except (LimitReached, MemoryError) as e:
+                t2 = time.perf_counter()
+                stop = e if isinstance(e, LimitReached) else budget.out_of_memory()
+                if budget.phase == "parse":
+                    t1 = t2
+                return _limit_result(
+                    stop, self.name, PlanTimes(t1 - t0, t2 - t1, 0.0, t2 - t0), _compiled()
+                )
             t2 = time.perf_counter()
-            return PlanResult(
-                PlanStatus.UNSUPPORTED,
-                times=PlanTimes(t1 - t0, t2 - t1, 0.0, t2 - t0),
-                planner=self.name,
-                message=str(e),
-            )
-        t2 = time.perf_counter()
-        remaining = None if time_limit is None else max(time_limit - (t2 - t0), 0.0)
-        res = self.solve_task(task, time_limit=remaining, memory_limit_mb=memory_limit_mb)
+            res = self._search(task, budget, on_plan)
         t3 = time.perf_counter()
         times = PlanTimes(t1 - t0, t2 - t1, res.times.search, t3 - t0)
         return _replace_times(res, times)
@@ -297,19 +374,51 @@ class NativePlanner:
         *,
         time_limit: float | None = None,
         memory_limit_mb: float | None = None,
+        on_plan: Callable[[AnytimePlan], None] | None = None,
     ) -> PlanResult:
         """Search an already grounded task (building the heuristic counts as search time)."""
-        from delta.planning.heuristics import HEURISTICS
+        from delta.planning.limits import Budget
 
+        budget = Budget(time_limit, memory_limit_mb)
+        budget.phase = "search"
+        with budget.active():
+            return self._search(task, budget, on_plan)
+
+    def _search(
+        self,
+        task: GroundTask,
+        budget: Budget,
+        on_plan: Callable[[AnytimePlan], None] | None,
+    ) -> PlanResult:
+        from delta.planning.limits import LimitReached
+
+        budget.phase = "search"
         t0 = time.perf_counter()
         try:
-            factory = HEURISTICS[self.heuristic]
+            if self.anytime:
+                return self._anytime(task, budget, on_plan, t0)
+            return self._one_search(task, budget, t0)
+        except (LimitReached, MemoryError) as e:
+            t1 = time.perf_counter()
+            stop = e if isinstance(e, LimitReached) else budget.out_of_memory()
+            return _limit_result(
+                stop, self.name, PlanTimes(search=t1 - t0, total=t1 - t0), compiled=_compiled()
+            )
+
+    def _heuristic(self, name: str, task: GroundTask) -> Any:
+        from delta.planning.heuristics import HEURISTICS
+
+        try:
+            factory = HEURISTICS[name]
         except KeyError:
             raise PipelineError(
-                f"unknown heuristic {self.heuristic!r}; expected one of {', '.join(sorted(HEURISTICS))}"
+                f"unknown heuristic {name!r}; expected one of {', '.join(sorted(HEURISTICS))}"
             ) from None
+        return factory(task)
+
+    def _one_search(self, task: GroundTask, budget: Budget, t0: float) -> PlanResult:
         try:
-            h = factory(task)
+            h = self._heuristic(self.heuristic, task)
         except UnsupportedFeatureError as e:
             t1 = time.perf_counter()
             return PlanResult(
@@ -317,41 +426,215 @@ class NativePlanner:
                 times=PlanTimes(search=t1 - t0, total=t1 - t0),
                 planner=self.name,
                 message=f"heuristic {self.heuristic!r}: {e}",
+                compiled=_compiled(),
             )
+        sr = self._run(self.search, task, h, budget)
+        t1 = time.perf_counter()
+        optimal = self.search == "astar" and bool(getattr(h, "admissible", False))
+        res = _result_of(sr, optimal, self.name, PlanTimes(search=t1 - t0, total=t1 - t0))
+        return _with_search_limit(res, budget)
+
+    def _run(
+        self,
+        search: str,
+        task: GroundTask,
+        h: Any,
+        budget: Budget,
+        *,
+        cost_bound: int | None = None,
+        prune: bool = True,
+    ) -> SearchResult:
+        """One search of ``task`` with ``h`` under ``budget`` (pruning as configured)."""
         pruning = None
         canonical = None
-        if self.pruning == "orbit":
-            if self.search == "astar":
+        if prune and self.pruning == "orbit":
+            if search == "astar":
                 from delta.planning._symmetry import orbit_keys
 
                 canonical = orbit_keys(task)
-        elif self.pruning != "none":
+        elif prune and self.pruning != "none":
             from delta.planning.stubborn import make_pruning
 
             pruning = make_pruning(self.pruning, task)
-        remaining = None if time_limit is None else max(time_limit - (time.perf_counter() - t0), 0)
-        if self.search == "astar":
-            sr = astar(
+        if search == "astar":
+            return astar(
                 task,
                 h,
-                time_limit=remaining,
+                time_limit=budget.remaining(),
                 node_limit=self.node_limit,
-                memory_limit_mb=memory_limit_mb,
+                memory_limit_mb=budget.memory_limit_mb,
                 pruning=pruning,
                 canonical=canonical,
+                cost_bound=cost_bound,
             )
-        else:
-            sr = gbfs(
-                task,
-                h,
-                time_limit=remaining,
-                node_limit=self.node_limit,
-                memory_limit_mb=memory_limit_mb,
-                pruning=pruning,
-            )
+        return gbfs(
+            task,
+            h,
+            time_limit=budget.remaining(),
+            node_limit=self.node_limit,
+            memory_limit_mb=budget.memory_limit_mb,
+            pruning=pruning,
+        )
+
+    def _anytime(
+        self,
+        task: GroundTask,
+        budget: Budget,
+        on_plan: Callable[[AnytimePlan], None] | None,
+        t0: float,
+    ) -> PlanResult:
+        """Greedy search with FF, weighted A*, then A* bounded by the best cost."""
+        from delta.planning.limits import LimitReached
+
+        found: list[AnytimePlan] = []
+        counts = [0, 0, 0]  # expanded, generated, evaluated over all searches
+        runs: list[SearchResult] = []
+        best: int | None = None
+        proven = False  # the best plan is optimal, or no plan exists
+
+        def improved(sr: SearchResult, search: str, optimal: bool) -> bool:
+            nonlocal best
+            if not sr.solved or not isinstance(sr.cost, int):
+                return False
+            if best is not None and sr.cost >= best:
+                return False
+            best = sr.cost
+            plan = sr.to_plan()
+            assert plan is not None
+            entry = AnytimePlan(plan, sr.cost, time.perf_counter() - t0, search, optimal)
+            found.append(entry)
+            if on_plan is not None:
+                on_plan(entry)
+            return True
+
+        def run(search: str, h: Any, bound: int | None, prune: bool) -> SearchResult:
+            sr = self._run(search, task, h, budget, cost_bound=bound, prune=prune)
+            counts[0] += sr.expanded
+            counts[1] += sr.generated
+            counts[2] += sr.evaluated
+            runs.append(sr)
+            return sr
+
+        def stopped(sr: SearchResult) -> bool:
+            return sr.status in (SearchStatus.TIMEOUT, SearchStatus.MEMORY_LIMIT)
+
+        unsupported = ""
+        try:
+            h = self._heuristic(self.heuristic, task)
+            admissible = bool(getattr(h, "admissible", False))
+            # 1. A first plan, fast: greedy best-first search with FF (dead ends
+            # are relaxed-unreachable, so exhausting it proves there is no plan).
+            sr = run("gbfs", self._heuristic("ff", task), None, False)
+            improved(sr, "gbfs-ff", False)
+            if sr.status is SearchStatus.UNSOLVABLE or best == 0:
+                proven = True
+            elif best is not None:
+                # 2. Weighted A* (f = g + 2 h) for a cheaper plan.
+                sr = run("astar", _Weighted(h, 2), best, False)
+                improved(sr, f"wastar-2-{self.heuristic}", False)
+                # 3. A* bounded by the best cost: a cheaper plan is optimal, and
+                # none (BOUND, or an exhausted space) proves the best optimal.
+                if not stopped(sr):
+                    sr = run("astar", h, best, True)
+                    if improved(sr, f"astar-{self.heuristic}", admissible) or sr.status in (
+                        SearchStatus.BOUND,
+                        SearchStatus.UNSOLVABLE,
+                    ):
+                        proven = admissible
+        except UnsupportedFeatureError as e:
+            unsupported = f"heuristic {self.heuristic!r}: {e}"
+        except (LimitReached, MemoryError):
+            if not found:
+                raise
+            # A limit after a plan: the best plan found so far is the answer.
         t1 = time.perf_counter()
-        optimal = self.search == "astar" and bool(getattr(h, "admissible", False))
-        return _result_of(sr, optimal, self.name, PlanTimes(search=t1 - t0, total=t1 - t0))
+        times = PlanTimes(search=t1 - t0, total=t1 - t0)
+        if found and proven and not found[-1].optimal:
+            top = found[-1]
+            found[-1] = AnytimePlan(top.plan, top.cost, top.time, top.search, True)
+        astar_runs = [r for r in runs if r.algorithm == "astar"]
+        common: dict[str, Any] = {
+            "expanded": counts[0],
+            "generated": counts[1],
+            "evaluated": counts[2],
+            "initial_h": astar_runs[-1].initial_h if astar_runs else None,
+            "times": times,
+            "planner": self.name,
+            "compiled": _compiled(),
+            "plans": tuple(found),
+        }
+        if found:
+            top = found[-1]
+            if top.optimal:
+                msg = f"{len(found)} plan(s), the last proven optimal"
+                status = PlanStatus.SOLVED_OPTIMALLY
+            else:
+                msg = f"{len(found)} plan(s), optimality not proven"
+                status = PlanStatus.SOLVED
+                if runs and stopped(runs[-1]):
+                    msg += f": {_with_search_limit(_result_of(runs[-1], False, '', times), budget).message}"
+            return PlanResult(status, plan=top.plan, cost=top.cost, message=msg, **common)
+        if unsupported:
+            return PlanResult(PlanStatus.UNSUPPORTED, message=unsupported, **common)
+        last = runs[-1]
+        if proven:
+            return PlanResult(PlanStatus.UNSOLVABLE, message=last.message, **common)
+        res = _result_of(last, False, self.name, times)
+        return _with_search_limit(replace(res, **common), budget)
+
+
+class _Weighted:
+    """``w * h``: an inadmissible heuristic for weighted A* (dead ends stay dead ends)."""
+
+    __slots__ = ("_h", "_w", "reads_necessary_only")
+    admissible = False
+
+    def __init__(self, h: Callable[[int], int | float], w: int) -> None:
+        self._h = h
+        self._w = w
+        self.reads_necessary_only = bool(getattr(h, "reads_necessary_only", False))
+
+    def __call__(self, state: int) -> int | float:
+        v = self._h(state)
+        return v if v == math.inf else self._w * v
+
+
+def _compiled() -> bool:
+    """True if the compiled search module is the one in use."""
+    from delta._native import is_compiled
+    from delta.planning import search as search_module
+
+    return is_compiled(search_module)
+
+
+def _limit_result(
+    stop: LimitReached, name: str, times: PlanTimes, compiled: bool | None = None
+) -> PlanResult:
+    status = PlanStatus.TIMEOUT if stop.kind == "time" else PlanStatus.MEMORY_LIMIT
+    return PlanResult(
+        status,
+        times=times,
+        planner=name,
+        message=stop.describe(),
+        limit=stop.kind,
+        phase=stop.phase,
+        compiled=compiled,
+    )
+
+
+def _with_search_limit(res: PlanResult, budget: Budget) -> PlanResult:
+    """Name the limit (and phase) of a search that stopped at one."""
+    from delta.planning.limits import LimitReached
+
+    if res.status is PlanStatus.TIMEOUT:
+        stop = LimitReached("time", "search", budget.time_limit or 0.0)
+        return replace(res, limit="time", phase="search", message=stop.describe())
+    if res.status is PlanStatus.MEMORY_LIMIT:
+        if res.message.startswith("expansion"):
+            return replace(res, limit="expansions", phase="search")
+        stop = LimitReached("memory", "search", budget.memory_limit_mb or 0.0)
+        return replace(res, limit="memory", phase="search", message=stop.describe())
+    return res
 
 
 def _result_of(sr: SearchResult, optimal: bool, name: str, times: PlanTimes) -> PlanResult:
@@ -371,12 +654,11 @@ def _result_of(sr: SearchResult, optimal: bool, name: str, times: PlanTimes) -> 
         times=times,
         planner=name,
         message=sr.message,
+        compiled=_compiled(),
     )
 
 
 def _replace_times(res: PlanResult, times: PlanTimes) -> PlanResult:
-    from dataclasses import replace
-
     return replace(res, times=times)
 
 

@@ -711,13 +711,21 @@ def astar(
         return res
 
     # States are told apart on their necessary facts (the "key", ``s & rel``).
-    # key -> (g, h, parent key, operator index); h < 0: not evaluated yet.
+    # key -> (g, h, parent key, operator index); h == -1: not evaluated yet;
+    # h <= -2: closed (expanded), with the value -2 - h (one dict, no closed set).
     k0 = init & rel if canonical is None else canonical(init & rel)
     # g is an int (costs are ints); h may be any number (a user heuristic).
     nodes: dict[int, tuple[int, int | float, int, int]] = {k0: (0, h0, k0, -1)}
-    closed: set[int] = set()
-    # open list: (f, h) keys in a heap, a FIFO bucket of (g, real state, key) per key
-    buckets: dict[tuple[int | float, int | float], _Fifo] = {(h0, h0): _Fifo((0, init, k0))}
+    # Without pruning or merging, the key is all a state's future depends on
+    # (only necessary operators are applied, and their conditions, the goal
+    # and the heuristics read necessary facts only), so the open list holds
+    # the key alone as the state: one int per entry instead of two.
+    # (Only for heuristics that say so: the built-in ones; a user heuristic may
+    # read any fact.)
+    key_only = pruning is None and canonical is None and _reads_necessary_only(heuristic)
+    # open list: (f, h) keys in a heap, a FIFO bucket of (g, state, key) per key
+    s0 = k0 if key_only else init
+    buckets: dict[tuple[int | float, int | float], _Fifo] = {(h0, h0): _Fifo((0, s0, k0))}
     keys: list[tuple[int | float, int | float]] = [(h0, h0)]
     expanded = generated = evaluated = reopened = 0
     evaluated = 1
@@ -735,7 +743,7 @@ def astar(
         node = nodes[sk]
         og = node[0]
         oh = node[1]
-        if og < g or sk in closed:
+        if og < g or oh <= -2:
             continue
         if close_at_pop is not None:
             s = close_at_pop(s)
@@ -754,7 +762,7 @@ def astar(
             res.status = SearchStatus.BOUND
             res.message = f"no plan costs less than {bound}"
             break
-        closed.add(sk)
+        nodes[sk] = (g, -2 - oh, node[2], node[3])
         if f > last_jump_f:
             last_jump_f = f
             last_jump_expanded = expanded
@@ -783,6 +791,8 @@ def astar(
             tk = t & rel
             if canonical is not None:
                 tk = canonical(tk)
+            elif key_only:
+                t = tk
             old = nodes.get(tk)
             if old is None:
                 if lazy:
@@ -802,16 +812,16 @@ def astar(
                 h = old[1]
                 if ng >= og or h == inf:
                     continue
-                if h < 0:
+                if h == -1:
                     h = oh - costs[i]
                     if h < 0:
                         h = 0
                     nodes[tk] = (ng, -1, sk, i)
                 else:
+                    if h <= -2:  # closed: reopen it
+                        h = -2 - h
+                        reopened += 1
                     nodes[tk] = (ng, h, sk, i)
-                if tk in closed:
-                    closed.discard(tk)
-                    reopened += 1
             _push(buckets, keys, (ng + h, h), (ng, t, tk))
     else:
         res.message = "search space exhausted: no plan exists"
@@ -840,6 +850,15 @@ def astar(
         again.search_time += res.search_time
         return again
     return res
+
+
+def _reads_necessary_only(heuristic: object) -> bool:
+    """True if ``heuristic`` (``None``: uniform-cost search) reads the necessary facts only.
+
+    The relaxation heuristics do: an unnecessary fact is a precondition of
+    unnecessary operators only, which add no fact the goal needs.
+    """
+    return heuristic is None or bool(getattr(heuristic, "reads_necessary_only", False))
 
 
 def _replays(task: GroundTask, plan: Sequence[GroundOperator]) -> bool:
@@ -883,8 +902,9 @@ def gbfs(
     k0 = init & rel
     # key -> (g, h, parent key, operator index), as in astar
     nodes: dict[int, tuple[int, int | float, int, int]] = {k0: (0, h0, k0, -1)}
+    key_only = pruning is None and _reads_necessary_only(heuristic)
     counter = 0
-    heap: list[tuple[int | float, int, int]] = [(h0, counter, init)]
+    heap: list[tuple[int | float, int, int]] = [(h0, counter, k0 if key_only else init)]
     expanded = generated = 0
     evaluated = 1
     next_check = _CHECK_EVERY
@@ -913,6 +933,8 @@ def gbfs(
             tk = t & rel
             if tk in nodes:
                 continue
+            if key_only:
+                t = tk  # the key is the state's future (see astar)
             h = heuristic(t)
             evaluated += 1
             nodes[tk] = (g + costs[i], h, sk, i)

@@ -50,7 +50,7 @@ from typing import Final
 from librt.vecs import append, vec
 from mypy_extensions import i64
 
-from delta.errors import UnsupportedFeatureError
+from delta.errors import CostRangeError, UnsupportedFeatureError
 from delta.pddl.model import Atom
 from delta.planning.task import GroundAxiom, GroundConditionalEffect, GroundOperator, GroundTask
 
@@ -322,6 +322,7 @@ class RelaxedTask:
         "base_cost",
         "complement_mask",
         "complement_shift",
+        "cost_overflow",
         "cost_vec",
         "eff_ids",
         "eff_start",
@@ -605,9 +606,25 @@ class RelaxedTask:
         num_pre = vec[i64]([0] * nops)
         cost = vec[i64]([0] * nops)
         zero = vec[i64]([0] * nrf)
+        # The native-int heuristics (h^max, LM-cut) are exact while no value
+        # reaches INF; no estimate exceeds the sum of all costs.  Past that
+        # they refuse the task (see check_cost_range); the cost vector is
+        # then left at zero.
+        total: int = 0
+        big: int = 0
+        for o in range(nops):
+            total += costs[o]
+            if costs[o] > costs[big]:
+                big = o
+        self.cost_overflow: tuple[int, int] | None = None
+        if total >= INF:
+            self.cost_overflow = (owner[big], costs[big])
         for o in range(nops):
             num_pre[o] = len(pres[o])
-            c = costs[o]
+            if total >= INF:
+                c = 0
+            else:
+                c = costs[o]
             cost[o] = c
             if c == 0:
                 for e in effs[o]:
@@ -615,6 +632,25 @@ class RelaxedTask:
         self.num_pre_vec = num_pre
         self.cost_vec = cost
         self.zero_achieved_vec = zero
+
+    def check_cost_range(self, task: GroundTask, heuristic: str) -> None:
+        """Raise :class:`~delta.errors.CostRangeError` when the costs are too large for ``heuristic``.
+
+        h^max and LM-cut compute on native 64-bit integers; they are exact
+        while the sum of all operator costs stays below :data:`INF` (no
+        estimate exceeds it).
+        """
+        over = self.cost_overflow
+        if over is None:
+            return
+        owner, value = over
+        name = task.operators[owner].name if owner >= 0 else "an axiom"
+        raise CostRangeError(
+            f"action {name}: cost {value} is too large for the {heuristic} heuristic "
+            f"(its native integers are exact while the sum of all action costs stays "
+            f"below 2**60 = {INF}); use --heuristic blind or ff, whose arithmetic is exact "
+            "at any size"
+        )
 
     @property
     def pre_of(self) -> list[tuple[int, ...]]:

@@ -19,6 +19,8 @@ class BlindHeuristic:
 
     name = "blind"
     admissible = True
+    #: The value depends on the necessary facts only (see :func:`delta.planning.search.astar`).
+    reads_necessary_only = True
 
     def __init__(self, task: GroundTask) -> None:
         self._goal_mask: int = task.goal_mask

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from heapq import heappop, heappush
 
-from delta.planning.heuristics._relaxed import INF, RelaxedTask
+from delta.planning.heuristics._relaxed import RelaxedTask
 from delta.planning.task import GroundTask
 
 __all__ = ["FFHeuristic"]
@@ -24,6 +24,8 @@ class FFHeuristic:
 
     name = "ff"
     admissible = False
+    #: The value depends on the necessary facts only (see :func:`delta.planning.search.astar`).
+    reads_necessary_only = True
 
     def __init__(self, task: GroundTask) -> None:
         self._rt = RelaxedTask(task)
@@ -35,7 +37,8 @@ class FFHeuristic:
         """The cost of a relaxed plan for ``state``."""
         rt = self._rt
         init = rt.facts(state)
-        ha = [INF] * rt.num_facts
+        # h^add values are exact Python ints of any size; -1 marks a fact not reached.
+        ha = [-1] * rt.num_facts
         unsat = rt.num_pre[:]
         acc = [0] * rt.num_ops
         best = [-1] * rt.num_facts
@@ -63,7 +66,8 @@ class FFHeuristic:
                         continue
                     nc = acc[o] + cost[o]
                     for e in effects[o]:
-                        if nc < ha[e]:
+                        he = ha[e]
+                        if he < 0 or nc < he:
                             ha[e] = nc
                             best[e] = o
                             if nc == c:
@@ -77,7 +81,7 @@ class FFHeuristic:
                                     b.append(e)
             del buckets[c]
         goal = rt.artificial_goal
-        if ha[goal] >= INF:
+        if ha[goal] < 0:
             return math.inf
         self._stamp += 1
         stamp = self._stamp

@@ -84,9 +84,12 @@ class HMaxHeuristic:
 
     name = "hmax"
     admissible = True
+    #: The value depends on the necessary facts only (see :func:`delta.planning.search.astar`).
+    reads_necessary_only = True
 
     def __init__(self, task: GroundTask) -> None:
         self._rt = RelaxedTask(task)
+        self._rt.check_cost_range(task, "hmax")
         self._goal = self._rt.artificial_goal
 
     def __call__(self, state: int) -> int | float:

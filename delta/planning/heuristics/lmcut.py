@@ -322,11 +322,14 @@ class LMCutHeuristic:
 
     name = "lmcut"
     admissible = True
+    #: The value depends on the necessary facts only (see :func:`delta.planning.search.astar`).
+    reads_necessary_only = True
 
     def __init__(
         self, task: GroundTask, *, tie_breaking: bool = True, verify: bool = False
     ) -> None:
         rt = RelaxedTask(task)
+        rt.check_cost_range(task, "lmcut")
         self._rt = rt
         self._verify = verify
         self.rounds_verified = 0
