@@ -3,13 +3,19 @@
 A pipeline is a list of :class:`~delta.stages.Stage` objects that run in
 order over a shared set of named artifacts: the inputs given to
 :meth:`Pipeline.run` (``scene``, ``goal``, ``domain_knowledge``, ``task``,
-...) and every stage's outputs.  Before anything runs the pipeline checks the
-wiring: every required input of every stage is available by then, with a
-compatible type.
+...) and every stage's outputs.  The wiring is checked when the pipeline is
+built: every required input of every stage must come from an earlier stage
+or be an input of the pipeline, with a compatible type; otherwise
+:class:`~delta.errors.PipelineWiringError` (a ``TypeError``) is raised
+before any LLM call.  :meth:`Pipeline.run` then checks that the inputs it is
+given cover what the stages need.
 
 A failing stage does not lose what was computed: :meth:`Pipeline.run`
 returns a :class:`PipelineResult` with ``ok=False``, the failed stage and
-check, the artifacts computed so far and the full trace.
+check, the artifacts computed so far and the full trace.  With ``run_dir``
+every LLM call is written to ``run_dir/transcript.jsonl`` as it ends (see
+:mod:`delta.llm.transcript`), so ``delta run --replay`` can answer a later
+run from it.
 """
 
 from __future__ import annotations
@@ -23,11 +29,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from delta.errors import DeltaError, LLMError, PipelineError, SandboxError, StageError
+from delta.errors import (
+    DeltaError,
+    LLMDeadlineError,
+    LLMError,
+    PipelineError,
+    PipelineWiringError,
+    SandboxError,
+    StageError,
+)
+from delta.llm.base import Deadline, LLMBackend
+from delta.llm.config import LLMConfig
+from delta.llm.transcript import TRANSCRIPT_FILE, Transcript
 from delta.outcomes import Outcome
+from delta.planning.plan import Plan
+from delta.planning.planner import Planner
+from delta.planning.validate import ValidationReport
 from delta.stages.base import Stage, StageContext, StageSpec
 
-__all__ = ["Pipeline", "PipelineResult", "RunTrace", "StageRecord"]
+__all__ = ["STANDARD_INPUTS", "Pipeline", "PipelineResult", "RunTrace", "StageRecord"]
 
 #: Inputs a dataset task supplies when the caller leaves them out: (input, task attribute).
 _TASK_INPUTS: tuple[tuple[str, str], ...] = (
@@ -36,6 +56,10 @@ _TASK_INPUTS: tuple[tuple[str, str], ...] = (
     ("domain_knowledge", "domain_knowledge"),
     ("mapping", "mapping"),
 )
+
+#: The inputs of the built-in pipelines (:meth:`Pipeline.delta`, :meth:`Pipeline.offline`,
+#: :meth:`Pipeline.reference`): a dataset ``task`` and what it supplies.
+STANDARD_INPUTS: tuple[str, ...] = ("task", *(name for name, _ in _TASK_INPUTS))
 
 
 @dataclass
@@ -55,22 +79,31 @@ class StageRecord:
     outputs: list[str] = field(default_factory=list)
 
     @property
+    def prompt_tokens(self) -> int:
+        """Prompt tokens of the stage's LLM calls (``0`` where not reported)."""
+        return sum(c.get("prompt_tokens") or 0 for c in self.llm_calls)
+
+    @property
+    def completion_tokens(self) -> int:
+        """Completion tokens of the stage's LLM calls (``0`` where not reported)."""
+        return sum(c.get("completion_tokens") or 0 for c in self.llm_calls)
+
+    @property
     def tokens(self) -> int:
         """Prompt plus completion tokens of the stage's LLM calls."""
-        return sum(
-            (c.get("prompt_tokens") or 0) + (c.get("completion_tokens") or 0)
-            for c in self.llm_calls
-        )
+        return self.prompt_tokens + self.completion_tokens
 
     @property
     def cost(self) -> float | None:
-        """Total LLM cost (``None`` when no call had a price)."""
+        """Total LLM cost in US dollars (``None`` when no call had a price)."""
         costs = [c["cost"] for c in self.llm_calls if c.get("cost") is not None]
         return sum(costs) if costs else None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         d = dataclasses.asdict(self)
+        d["prompt_tokens"] = self.prompt_tokens
+        d["completion_tokens"] = self.completion_tokens
         d["tokens"] = self.tokens
         d["cost"] = self.cost
         return d
@@ -87,6 +120,16 @@ class RunTrace:
     def llm_calls(self) -> list[dict[str, Any]]:
         """Every LLM call of the run, in order."""
         return [c for s in self.stages for c in s.llm_calls]
+
+    @property
+    def prompt_tokens(self) -> int:
+        """Prompt tokens over all stages."""
+        return sum(s.prompt_tokens for s in self.stages)
+
+    @property
+    def completion_tokens(self) -> int:
+        """Completion tokens over all stages."""
+        return sum(s.completion_tokens for s in self.stages)
 
     @property
     def tokens(self) -> int:
@@ -110,6 +153,9 @@ class RunTrace:
         """JSON-ready form."""
         return {
             "seconds": self.seconds,
+            "llm_calls": len(self.llm_calls),
+            "prompt_tokens": self.prompt_tokens,
+            "completion_tokens": self.completion_tokens,
             "tokens": self.tokens,
             "cost": self.cost,
             "stages": [s.to_dict() for s in self.stages],
@@ -134,14 +180,16 @@ class PipelineResult:
     run_dir: Path | None = None
 
     @property
-    def plan(self) -> Any:
-        """The final :class:`~delta.planning.Plan`, or ``None``."""
-        return self.artifacts.get("plan")
+    def plan(self) -> Plan | None:
+        """The final :class:`~delta.planning.plan.Plan`, or ``None``."""
+        plan: Plan | None = self.artifacts.get("plan")
+        return plan
 
     @property
-    def validation(self) -> Any:
-        """The :class:`~delta.planning.ValidationReport` of the plan, or ``None``."""
-        return self.artifacts.get("validation")
+    def validation(self) -> ValidationReport | None:
+        """The :class:`~delta.planning.validate.ValidationReport` of the plan, or ``None``."""
+        report: ValidationReport | None = self.artifacts.get("validation")
+        return report
 
     @property
     def valid(self) -> bool:
@@ -158,17 +206,33 @@ class Pipeline:
 
     ``Pipeline([...stages], llm=backend, planner=planner)``;
     :meth:`delta` builds the paper's five LLM stages, :meth:`offline` their
-    offline counterparts.
+    offline counterparts, :meth:`reference` a dataset task's own problem and
+    decomposition.
+
+    ``llm`` is the :class:`~delta.llm.LLMBackend` of the LLM stages (required
+    when a stage has ``uses_llm``); ``planner`` the
+    :class:`~delta.planning.Planner` of the planning stages (``None``: the
+    in-process A* with LM-cut); ``llm_options`` go with every LLM call.
+    ``inputs`` names what :meth:`run` will be given (a mapping to types, or
+    just names): then an input that no earlier stage produces and that is
+    not among them is a wiring error.  Without ``inputs`` the pipeline's
+    inputs are the required inputs that no stage produces (listed by
+    :attr:`inputs`).  Either way the wiring is checked here, and
+    :class:`~delta.errors.PipelineWiringError` (a ``TypeError``) names every
+    stage input that only a later stage produces, that is not available, or
+    whose type does not match what produces it, and every LLM stage without
+    a backend.
     """
 
     def __init__(
         self,
-        stages: Sequence[Stage],
+        stages: Sequence[Stage[Any]],
         *,
-        llm: Any = None,
-        planner: Any = None,
+        llm: LLMBackend | None = None,
+        planner: Planner | None = None,
         repair_attempts: int = 2,
         llm_options: Mapping[str, Any] | None = None,
+        inputs: Mapping[str, Any] | Iterable[str] | None = None,
     ) -> None:
         if not stages:
             raise PipelineError("a pipeline needs at least one stage")
@@ -183,21 +247,104 @@ class Pipeline:
             raise PipelineError(f"two stages fill the same slot: {sorted(dup)}")
         if repair_attempts < 0:
             raise PipelineError("repair_attempts must be >= 0")
-        self.stages: list[Stage] = list(stages)
-        self.llm = llm
-        self.planner = planner
+        if llm is not None and not callable(getattr(llm, "complete", None)):
+            raise PipelineWiringError(
+                f"llm={llm!r} is not an LLM backend (it needs a complete(messages, ...) method)"
+            )
+        if planner is None:
+            from delta.planning.planner import NativePlanner
+
+            planner = NativePlanner()
+        elif not callable(getattr(planner, "solve", None)):
+            raise PipelineWiringError(
+                f"planner={planner!r} is not a Planner (it needs a solve(domain, problem) method)"
+            )
+        self.stages: list[Stage[Any]] = list(stages)
+        self.llm: LLMBackend | None = llm
+        self.planner: Planner = planner
         self.repair_attempts = repair_attempts
-        self.llm_options = dict(llm_options or {})
+        self.llm_options: dict[str, Any] = dict(llm_options or {})
+        self.declared_inputs: dict[str, Any] | None = (
+            None
+            if inputs is None
+            else (dict(inputs) if isinstance(inputs, Mapping) else dict.fromkeys(inputs, Any))
+        )
+        """The ``inputs`` given to the constructor (``None``: inferred)."""
+        self.specs: list[StageSpec] = []
+        """Every stage's :class:`~delta.stages.StageSpec`, in order."""
+        self._needs: dict[str, tuple[Any, str]] = {}
+        self._wire()
+
+    @property
+    def inputs(self) -> dict[str, Any]:
+        """The required inputs :meth:`run` must be given (unless a ``task`` supplies them)."""
+        return {name: t for name, (t, _) in self._needs.items()}
+
+    def _wire(self) -> None:
+        """Read every stage's spec and check that the stages fit (see the class docstring)."""
+        specs = [type(stage).spec() for stage in self.stages]
+        declared = self.declared_inputs
+        # name -> (type, who provides it)
+        available: dict[str, tuple[Any, str]] = {
+            k: (t, "the pipeline's input") for k, t in (declared or {}).items()
+        }
+        needs: dict[str, tuple[Any, str]] = {}
+        problems: list[str] = []
+        for i, (stage, spec) in enumerate(zip(self.stages, specs, strict=True)):
+            label = f"stage {stage.name!r} ({type(stage).__name__})"
+            if stage.uses_llm and self.llm is None:
+                problems.append(
+                    f"{label} calls an LLM but the pipeline has no backend "
+                    "(pass llm=... or model=...)"
+                )
+            for pname, ptype in spec.required.items():
+                if pname in available:
+                    problems += _mismatch(label, "needs", pname, ptype, available[pname])
+                    if available[pname][1] == "the pipeline's input":
+                        needs.setdefault(pname, (ptype, label))
+                    continue
+                later = next(
+                    (
+                        f"stage {self.stages[j].name!r}"
+                        for j in range(i + 1, len(specs))
+                        if pname in specs[j].outputs
+                    ),
+                    None,
+                )
+                if later is not None:
+                    problems.append(
+                        f"{label} needs {pname!r}, which no earlier stage produces (only the "
+                        f"later {later} does)"
+                    )
+                elif declared is not None:
+                    problems.append(
+                        f"{label} needs {pname!r}, which no earlier stage produces and which is "
+                        f"not an input of the pipeline ({', '.join(sorted(declared)) or 'none'})"
+                    )
+                else:
+                    needs[pname] = (ptype, label)
+                    available[pname] = (ptype, "the pipeline's input")
+            for pname, ptype in spec.optional.items():
+                if pname in available:
+                    problems += _mismatch(label, "takes", pname, ptype, available[pname])
+            for oname, otype in spec.outputs.items():
+                available[oname] = (otype, f"stage {stage.name!r}")
+        if problems:
+            raise PipelineWiringError(
+                "the pipeline does not fit together:\n- " + "\n- ".join(problems)
+            )
+        self.specs = specs
+        self._needs = needs
 
     # -- construction -------------------------------------------------------
 
     @classmethod
     def delta(
         cls,
-        model: str | Any = None,
+        model: str | LLMBackend | LLMConfig | None = None,
         *,
-        llm: Any = None,
-        planner: Any = None,
+        llm: LLMBackend | None = None,
+        planner: Planner | None = None,
         repair_attempts: int = 2,
         decompose: bool = True,
         accumulate: bool = False,
@@ -206,9 +353,11 @@ class Pipeline:
     ) -> Pipeline:
         """The paper's five stages with an LLM.
 
-        ``model`` is a litellm model string (``"openai/gpt-4o"``) or an
-        :class:`~delta.llm.LLMBackend`; ``llm`` is the same as a keyword.
-        ``decompose=False`` gives the "w/o dp." ablation.
+        ``model`` is a litellm model string (``"openai/gpt-4o"``), an
+        :class:`~delta.llm.LLMConfig` (model, URL, key, temperature,
+        time-outs, deadline) or an :class:`~delta.llm.LLMBackend`; ``llm`` is
+        the same as a keyword.  ``decompose=False`` gives the "w/o dp."
+        ablation.
         """
         from delta.stages import (
             AutoregressivePlanning,
@@ -219,15 +368,20 @@ class Pipeline:
             SceneGraphPruning,
         )
 
-        backend = llm if llm is not None else model
-        if backend is None:
+        choice: str | LLMBackend | LLMConfig | None = llm if llm is not None else model
+        if choice is None:
             raise PipelineError(
-                "Pipeline.delta needs a model (a litellm model string or a backend)"
+                "Pipeline.delta needs a model (a litellm model string, an LLMConfig or a backend)"
             )
-        if isinstance(backend, str):
+        backend: LLMBackend
+        if isinstance(choice, str):
             from delta.llm import LiteLLMBackend
 
-            backend = LiteLLMBackend(backend)
+            backend = LiteLLMBackend(choice)
+        elif isinstance(choice, LLMConfig):
+            backend = choice.backend()
+        else:
+            backend = choice
         return cls(
             [
                 DomainGeneration(),
@@ -240,13 +394,14 @@ class Pipeline:
             planner=planner,
             repair_attempts=repair_attempts,
             llm_options=llm_options,
+            inputs=STANDARD_INPUTS,
         )
 
     @classmethod
     def offline(
         cls,
         *,
-        planner: Any = None,
+        planner: Planner | None = None,
         decompose: bool = True,
         accumulate: bool = True,
         time_limit: float | None = 60.0,
@@ -276,13 +431,14 @@ class Pipeline:
                 AutoregressivePlanning(time_limit=time_limit),
             ],
             planner=planner,
+            inputs=STANDARD_INPUTS,
         )
 
     @classmethod
     def reference(
         cls,
         *,
-        planner: Any = None,
+        planner: Planner | None = None,
         order: str = "search",
         improve: bool = True,
         time_limit: float | None = 60.0,
@@ -319,19 +475,38 @@ class Pipeline:
             improve_budget=chain.IMPROVE_BUDGET if improve_budget is None else improve_budget,
             window_budget=window_budget,
         )
-        return cls([BuiltinDomain(), TaskProblem(), TaskDecomposition(), planning], planner=planner)
+        return cls(
+            [BuiltinDomain(), TaskProblem(), TaskDecomposition(), planning],
+            planner=planner,
+            inputs=STANDARD_INPUTS,
+        )
 
-    def replace(self, name: str, stage: Stage) -> Pipeline:
-        """A copy with the stage in slot ``name`` replaced by ``stage``."""
+    def replace(
+        self,
+        name: str,
+        stage: Stage[Any],
+        *,
+        inputs: Mapping[str, Any] | Iterable[str] | None = None,
+    ) -> Pipeline:
+        """A copy with the stage in slot ``name`` replaced by ``stage`` (wiring checked again).
+
+        ``inputs`` adds inputs the new stage needs to those the pipeline
+        declared (a pipeline without declared inputs infers them anyway).
+        """
         if name not in self.stage_names:
             raise PipelineError(f"no stage {name!r}; stages are {self.stage_names}")
         stages = [stage if s.name == name else s for s in self.stages]
+        declared = self.declared_inputs
+        if declared is not None and inputs is not None:
+            extra = dict(inputs) if isinstance(inputs, Mapping) else dict.fromkeys(inputs, Any)
+            declared = {**declared, **extra}
         return Pipeline(
             stages,
             llm=self.llm,
             planner=self.planner,
             repair_attempts=self.repair_attempts,
             llm_options=self.llm_options,
+            inputs=declared,
         )
 
     @property
@@ -342,42 +517,48 @@ class Pipeline:
     # -- wiring -------------------------------------------------------------
 
     def check(self, inputs: Mapping[str, Any] | Iterable[str]) -> list[StageSpec]:
-        """Check that the stages fit together given these pipeline inputs.
+        """Check that the given run inputs cover what the stages need (before any LLM call).
 
         ``inputs`` maps input names to values (their types are checked) or
-        is just the names.  Raises :class:`~delta.errors.PipelineError`
-        listing every missing or mistyped input; returns the stages' specs.
+        is just the names.  Raises :class:`~delta.errors.PipelineWiringError`
+        (a :class:`~delta.errors.PipelineError` and a ``TypeError``) listing
+        every missing or mistyped input; returns the stages' specs.
         """
         if isinstance(inputs, Mapping):
-            available: dict[str, Any] = {k: type(v) for k, v in inputs.items() if v is not None}
+            given: dict[str, Any] = {k: type(v) for k, v in inputs.items() if v is not None}
         else:
-            available = dict.fromkeys(inputs, Any)
+            given = dict.fromkeys(inputs, Any)
         problems: list[str] = []
-        specs: list[StageSpec] = []
-        for stage in self.stages:
-            spec = type(stage).spec()
-            specs.append(spec)
-            if stage.uses_llm and self.llm is None:
+        for pname, (ptype, label) in self._needs.items():
+            if pname not in given:
                 problems.append(
-                    f"stage {stage.name!r} ({type(stage).__name__}) calls an LLM but the "
-                    "pipeline has no backend (pass llm=... or model=...)"
+                    f"{label} needs {pname!r}, which no earlier stage produces and the run was "
+                    "not given"
                 )
-            for pname, ptype in spec.required.items():
-                if pname not in available:
+            elif not _compatible(given[pname], ptype):
+                problems.append(
+                    f"{label} needs {pname!r} of type {_tname(ptype)}, but gets "
+                    f"{_tname(given[pname])}"
+                )
+        # an optional input given with the wrong type is as wrong as a required one
+        produced: set[str] = set()
+        for stage, spec in zip(self.stages, self.specs, strict=True):
+            for pname, ptype in spec.optional.items():
+                if (
+                    pname in given
+                    and pname not in produced
+                    and not _compatible(given[pname], ptype)
+                ):
                     problems.append(
-                        f"stage {stage.name!r} ({type(stage).__name__}) needs {pname!r}, which "
-                        "no earlier stage produces and the run was not given"
+                        f"stage {stage.name!r} takes {pname!r} of type {_tname(ptype)}, but gets "
+                        f"{_tname(given[pname])}"
                     )
-                elif not _compatible(available[pname], ptype):
-                    problems.append(
-                        f"stage {stage.name!r} needs {pname!r} of type {_tname(ptype)}, "
-                        f"but gets {_tname(available[pname])}"
-                    )
-            for oname, otype in spec.outputs.items():
-                available[oname] = otype
+            produced.update(spec.outputs)
         if problems:
-            raise PipelineError("the pipeline does not fit together:\n- " + "\n- ".join(problems))
-        return specs
+            raise PipelineWiringError(
+                "the pipeline does not fit together:\n- " + "\n- ".join(problems)
+            )
+        return list(self.specs)
 
     # -- running ------------------------------------------------------------
 
@@ -388,6 +569,7 @@ class Pipeline:
         trial: int = 0,
         raise_on_error: bool = False,
         on_stage: Callable[[StageRecord], None] | None = None,
+        deadline: Deadline | float | None = None,
         **inputs: Any,
     ) -> PipelineResult:
         """Run every stage in order on ``inputs`` (``scene``, ``goal``, ...).
@@ -398,9 +580,14 @@ class Pipeline:
         Returns a :class:`PipelineResult`.  A stage that fails its checks
         ends the run with ``ok=False`` (or raises, with
         ``raise_on_error=True``); every artifact computed so far is kept, and
-        written to ``run_dir`` when given.  ``on_stage`` is called with each
-        stage's :class:`StageRecord` as soon as the stage has finished (ok,
-        failed or skipped), e.g. to print progress.
+        written to ``run_dir`` when given, where ``transcript.jsonl`` gets
+        every LLM call as it ends.  ``on_stage`` is called with each stage's
+        :class:`StageRecord` as soon as the stage has finished (ok, failed or
+        skipped), e.g. to print progress.  ``deadline`` (seconds from now, or
+        a :class:`~delta.llm.Deadline` shared with the backend) bounds the
+        run: no stage starts after it (the run ends with
+        :class:`~delta.errors.LLMDeadlineError`, outcome ``llm_error``) and
+        every LLM call ends by it; a planning stage runs to its own time limit.
         """
         inputs = {k: v for k, v in inputs.items() if v is not None}
         task = inputs.get("task")
@@ -411,9 +598,11 @@ class Pipeline:
                 if name not in inputs and value is not None:
                     inputs[name] = value
         self.check(inputs)
+        limit = Deadline(deadline) if isinstance(deadline, int | float) else deadline
         out_dir = Path(run_dir) if run_dir is not None else None
         if out_dir is not None:
             out_dir.mkdir(parents=True, exist_ok=True)
+        transcript = self._transcript(out_dir)
         artifacts: dict[str, Any] = dict(inputs)
         trace = RunTrace()
         t_start = time.perf_counter()
@@ -421,57 +610,70 @@ class Pipeline:
         error: str | None = None
         outcome = Outcome.SUCCESS
         caught: BaseException | None = None
-        for stage in self.stages:
-            spec = type(stage).spec()
-            record = StageRecord(stage.name, type(stage).__name__)
-            trace.stages.append(record)
-            if failed is not None:
-                record.status = "skipped"
+        try:
+            for stage, spec in zip(self.stages, self.specs, strict=True):
+                record = StageRecord(stage.name, type(stage).__name__)
+                trace.stages.append(record)
+                if failed is not None:
+                    record.status = "skipped"
+                    if on_stage is not None:
+                        on_stage(record)
+                    continue
+                ctx = StageContext(
+                    stage=stage.name,
+                    llm=self.llm,
+                    planner=self.planner,
+                    repair_attempts=self.repair_attempts,
+                    trial=trial,
+                    run_dir=out_dir,
+                    llm_options=self.llm_options,
+                    deadline=limit,
+                    transcript=transcript,
+                )
+                kwargs = {
+                    k: artifacts[k] for k in (*spec.required, *spec.optional) if k in artifacts
+                }
+                t0 = time.perf_counter()
+                try:
+                    if limit is not None and limit.expired:
+                        raise LLMDeadlineError(
+                            f"the deadline of {limit.seconds:g} s was reached before stage "
+                            f"{stage.name!r} started",
+                            model=getattr(self.llm, "model", None),
+                            attempts=0,
+                        )
+                    produced = stage.run(ctx, **kwargs)
+                    values = _outputs_of(produced, spec)
+                    artifacts.update(values)
+                    record.outputs = list(values)
+                    record.status = "ok"
+                except StageError as e:
+                    failed, error, caught = stage.name, str(e), e
+                    outcome = _outcome(e.check)
+                    record.status, record.check, record.error = "failed", e.check, str(e)
+                    if e.partial is not None:
+                        artifacts[f"{stage.name}_partial"] = e.partial
+                except LLMError as e:
+                    failed, error, caught = stage.name, str(e), e
+                    outcome = Outcome.LLM_ERROR
+                    record.status, record.check, record.error = "failed", outcome.value, str(e)
+                except SandboxError:
+                    # No OS isolation here: the machine's fault, not the model's. Not an
+                    # outcome of the run (an evaluation would blame the model): raised.
+                    raise
+                except DeltaError as e:
+                    failed, error, caught = stage.name, str(e), e
+                    outcome = Outcome.PARSE_ERROR
+                    record.status, record.check, record.error = "failed", outcome.value, str(e)
+                finally:
+                    record.seconds = time.perf_counter() - t0
+                    record.llm_calls = list(ctx.llm_calls)
+                    record.attempts = [a.to_dict() for a in ctx.attempts]
+                    record.events = list(ctx.events)
                 if on_stage is not None:
                     on_stage(record)
-                continue
-            ctx = StageContext(
-                stage=stage.name,
-                llm=self.llm,
-                planner=self.planner,
-                repair_attempts=self.repair_attempts,
-                trial=trial,
-                run_dir=out_dir,
-                llm_options=self.llm_options,
-            )
-            kwargs = {k: artifacts[k] for k in (*spec.required, *spec.optional) if k in artifacts}
-            t0 = time.perf_counter()
-            try:
-                produced = stage.run(ctx, **kwargs)
-                values = _outputs_of(produced, spec)
-                artifacts.update(values)
-                record.outputs = list(values)
-                record.status = "ok"
-            except StageError as e:
-                failed, error, caught = stage.name, str(e), e
-                outcome = _outcome(e.check)
-                record.status, record.check, record.error = "failed", e.check, str(e)
-                if e.partial is not None:
-                    artifacts[f"{stage.name}_partial"] = e.partial
-            except LLMError as e:
-                failed, error, caught = stage.name, str(e), e
-                outcome = Outcome.LLM_ERROR
-                record.status, record.check, record.error = "failed", outcome.value, str(e)
-            except SandboxError:
-                # No OS isolation here: the machine's fault, not the model's. Not an
-                # outcome of the run (an evaluation would blame the model): raised.
-                raise
-            except DeltaError as e:
-                failed, error, caught = stage.name, str(e), e
-                outcome = Outcome.PARSE_ERROR
-                record.status, record.check, record.error = "failed", outcome.value, str(e)
-            finally:
-                record.seconds = time.perf_counter() - t0
-                record.llm_calls = list(ctx.llm_calls)
-                record.attempts = [a.to_dict() for a in ctx.attempts]
-                record.events = list(ctx.events)
-            if on_stage is not None:
-                on_stage(record)
+        finally:
+            transcript.close()
         trace.seconds = time.perf_counter() - t_start
         ok = failed is None
         if ok:
@@ -494,6 +696,35 @@ class Pipeline:
             raise caught
         return result
 
+    def _transcript(self, out_dir: Path | None) -> Transcript:
+        """The run's transcript: ``out_dir/transcript.jsonl``, or in memory only.
+
+        A :class:`~delta.llm.ReplayBackend` that records into that very file
+        keeps it (the run's calls are its recording); one that replays from
+        it is refused, since the run would overwrite what it replays.
+        """
+        if out_dir is None:
+            return Transcript()
+        path = out_dir / TRANSCRIPT_FILE
+        from delta.llm.replay import ReplayBackend
+
+        llm = self.llm
+        if isinstance(llm, ReplayBackend) and _same_file(llm.file, path):
+            if llm.mode == "replay":
+                raise PipelineError(
+                    f"run_dir {out_dir} holds the recording this run replays ({path}); "
+                    "write the run to another directory"
+                )
+            return Transcript()
+        return Transcript(path)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve()
+    except OSError:
+        return False
+
 
 def _outputs_of(produced: Any, spec: StageSpec) -> dict[str, Any]:
     if dataclasses.is_dataclass(produced) and not isinstance(produced, type):
@@ -511,6 +742,15 @@ def _outcome(check: str) -> Outcome:
         return Outcome(check)
     except ValueError:
         return Outcome.INVALID_PLAN
+
+
+def _mismatch(label: str, verb: str, name: str, want: Any, have: tuple[Any, str]) -> list[str]:
+    """``[problem]`` when what is available as ``name`` does not fit the type wanted."""
+    if _compatible(have[0], want):
+        return []
+    return [
+        f"{label} {verb} {name!r} of type {_tname(want)}, but {have[1]} gives {_tname(have[0])}"
+    ]
 
 
 def _tname(t: Any) -> str:
@@ -534,7 +774,7 @@ def _compatible(have: Any, want: Any) -> bool:
 
 
 def write_run_dir(result: PipelineResult, out_dir: Path) -> None:
-    """Write a run's artifacts: PDDL files, sub-problems, plan, trace and transcripts."""
+    """Write a run's artifacts: PDDL files, sub-problems, plan and trace (``trace.json``)."""
     from delta.pddl.writer import to_pddl
 
     a = result.artifacts
@@ -561,6 +801,4 @@ def write_run_dir(result: PipelineResult, out_dir: Path) -> None:
         "trace": result.trace.to_dict(),
     }
     (out_dir / "trace.json").write_text(json.dumps(summary, indent=2, default=str), "utf-8")
-    with (out_dir / "transcript.jsonl").open("w", encoding="utf-8") as fh:
-        for call in result.trace.llm_calls:
-            fh.write(json.dumps(call, default=str) + "\n")
+    # transcript.jsonl was written call by call during the run (see Pipeline.run)

@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from delta.errors import LLMConfigurationError, LLMServiceError
+from delta.errors import LLMConfigurationError, LLMRateLimitError, LLMServiceError
 from delta.llm import LiteLLMBackend, Message, ReplayBackend
 
 HI = [Message("system", "Be brief."), Message("user", "Say hi")]
@@ -105,7 +105,8 @@ def test_retries_exhausted_raise_llm_service_error(
         llm.complete(HI, stage="decomposition")
     err = info.value
     assert err.attempts == 3 and err.cause_type == "RateLimitError" and err.model == "gpt-4o-mini"
-    assert "decomposition" in str(err) and "3 attempt" in str(err)
+    assert "decomposition" in str(err) and "after 3 requests" in str(err)
+    assert isinstance(err, LLMRateLimitError)
     assert len(sleeps) == 2
     assert llm.calls == []
 
@@ -113,9 +114,9 @@ def test_retries_exhausted_raise_llm_service_error(
 @pytest.mark.parametrize(
     ("mock", "needle"),
     [
-        ("auth", "API key"),
-        ("litellm.ContextWindowExceededError", "rejected"),
-        (ValueError("boom"), "InternalServerError"),
+        ("auth", "authentication failed .*not retried; set OPENAI_API_KEY"),
+        ("litellm.ContextWindowExceededError", "context window .*not retried"),
+        (ValueError("boom"), "server error"),
     ],
 )
 def test_errors_that_are_not_retried(litellm: Any, mock: Any, needle: str) -> None:

@@ -23,8 +23,9 @@ def test_record_then_replay_without_the_inner_backend(tmp_path: Path) -> None:
     lines = rec.file.read_text().splitlines()
     assert len(lines) == 3  # one line per call, written at once
     first = json.loads(lines[0])
-    assert first["request"]["stage"] == "domain"
-    assert first["request"]["options"] == {"temperature": 0}
+    assert first["stage"] == "domain" and first["call"] == 1 and first["version"] == 2
+    assert first["options"] == {"temperature": 0}
+    assert first["response"] == "a" and first["error"] is None
     assert "sk-secret" not in rec.file.read_text()
     assert first["key"] == rec.calls[0].key
 
@@ -47,9 +48,11 @@ def test_replay_miss_names_stage_and_key(tmp_path: Path) -> None:
     assert err.stage == "domain"
     assert err.key == replay.request(HI, stage="domain", trial=3).key
     assert err.key is not None and err.key[:16] in str(err)
-    assert "no call for this stage and trial" in str(err)
-    with pytest.raises(ReplayMissError, match="prompt, model or options differ"):
+    assert "call 1 (stage 'domain'" in str(err) and "is not in the recording" in str(err)
+    assert err.call == 1
+    with pytest.raises(ReplayMissError, match=r"call 2 .*the prompt differs: message 1") as info:
         replay.complete([Message("user", "changed")], stage="domain")
+    assert "recorded 'Say hi', now 'changed'" in str(info.value)
 
 
 def test_repeated_requests_replay_in_order_then_repeat_the_last(tmp_path: Path) -> None:

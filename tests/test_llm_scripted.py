@@ -130,7 +130,7 @@ def test_recording_backend_wraps_a_protocol_only_backend() -> None:
     out = rec.complete(HI, stage="domain", temperature=0.2)
     assert out.text == "domain/0.2"
     assert rec.model == "plain"
-    assert rec.calls[0].model == "plain-1"
+    assert rec.calls[0].model == "plain" and rec.calls[0].response_model == "plain-1"
     assert (rec.calls[0].prompt_tokens, rec.calls[0].cost) == (3, None)
 
 

@@ -305,8 +305,14 @@ class NeedsFloorPlan(Stage):
 
 def test_wiring_errors_come_before_any_llm_call(inst: TaskInstance) -> None:
     backend = ScriptedBackend(truth(inst))
-    pipe = Pipeline.delta(llm=backend).replace("scene_graph_pruning", NeedsFloorPlan())
-    with pytest.raises(PipelineError, match="floor_plan"):
+    # built: an input that no earlier stage produces and the pipeline does not take
+    with pytest.raises(TypeError, match="'floor_plan', which no earlier stage produces"):
+        Pipeline.delta(llm=backend).replace("scene_graph_pruning", NeedsFloorPlan())
+    # declared as an input of the pipeline, it must be given to run()
+    pipe = Pipeline.delta(llm=backend).replace(
+        "scene_graph_pruning", NeedsFloorPlan(), inputs=["floor_plan"]
+    )
+    with pytest.raises(PipelineError, match=r"needs 'floor_plan'.*not given"):
         pipe.run(task=inst)
     with pytest.raises(PipelineError, match="domain_knowledge"):
         Pipeline.delta(llm=backend).run(scene=inst.scene, goal=inst.goal_nl)

@@ -30,6 +30,7 @@ from delta.outcomes import Outcome
 from delta.pipeline import Pipeline
 from delta.planning.planner import NativePlanner, PlanStatus
 from delta.planning.validate import validate
+from delta.stages import AutoregressivePlanning, NoDecomposition
 
 BUILTIN = [(t, s) for t in list_tasks() for s in scenes_for(t)]
 REF_SCENES = sorted((REFERENCE / "scenes").glob("*.json")) if REFERENCE.exists() else []
@@ -120,12 +121,23 @@ def test_undecomposed_timeout_is_reported_once() -> None:
     """A planner time-out without decomposition is an honest planner_timeout, paid once."""
     # over a million expansions undecomposed: out of reach in 0.5 s on any machine
     inst = load(scene="cloverdale", task="pc")
-    result = Pipeline.offline(decompose=False, time_limit=0.5).run(task=inst)
+    stage = AutoregressivePlanning(time_limit=0.5, anytime=False)
+    result = Pipeline([NoDecomposition(), stage]).run(domain=inst.domain, problem=inst.problem())
     assert not result.ok and result.outcome is Outcome.PLANNER_TIMEOUT
     rec = result.trace.stage("autoregressive_planning")
     assert rec is not None and rec.check == "planner_timeout"
     assert rec.seconds < 3.0  # not re-planned as "the remaining goal"
     assert len([e for e in rec.events if e.startswith("sub-problem")]) == 1
+
+
+def test_undecomposed_timeout_falls_back_to_anytime_search() -> None:
+    """The undecomposed baseline answers a time-out of optimal search with an anytime plan."""
+    inst = load(scene="cloverdale", task="pc")
+    result = Pipeline.offline(decompose=False, time_limit=0.5).run(task=inst)
+    assert result.ok and result.plan is not None and result.valid
+    rec = result.trace.stage("autoregressive_planning")
+    assert rec is not None
+    assert any("anytime search" in e for e in rec.events)
 
 
 @pytest.mark.slow

@@ -12,6 +12,11 @@ The backends shipped with ``delta`` derive from :class:`BaseBackend`, which
 times each call and appends a :class:`CallRecord` to ``backend.calls``; a
 backend written elsewhere only needs ``complete`` (and, ideally, ``model``)
 and can be wrapped in :class:`RecordingBackend` to get the same log.
+
+A :class:`CallRecord` is also one line of a transcript (``transcript.jsonl``,
+see :mod:`delta.llm.transcript`): the one format in which runs record their
+calls and from which :class:`~delta.llm.ReplayBackend` replays them.  A
+:class:`Deadline` bounds every wait of a run.
 """
 
 from __future__ import annotations
@@ -21,17 +26,22 @@ import json
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from dataclasses import replace as dataclasses_replace
+from datetime import datetime, timezone
 from typing import Any, Literal, Protocol, runtime_checkable
 
+from delta import errors
 from delta.errors import LLMError
 
 __all__ = [
     "NON_KEY_OPTIONS",
+    "TRANSCRIPT_VERSION",
     "BaseBackend",
     "CallRecord",
     "Completion",
+    "Deadline",
     "LLMBackend",
     "Message",
     "RecordingBackend",
@@ -39,6 +49,9 @@ __all__ = [
     "Role",
     "as_messages",
 ]
+
+#: The version written in every transcript line (version 1 was the replay-only format).
+TRANSCRIPT_VERSION = 2
 
 Role = Literal["system", "user", "assistant"]
 _ROLES = ("system", "user", "assistant")
@@ -93,6 +106,8 @@ class Completion:
     finish_reason: str | None = None
     """The provider's raw finish reason (``"stop"``, ``"length"``, ...)."""
     cached: bool = False
+    tries: int = 1
+    """Requests sent to get this answer (1 plus the retries)."""
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dictionary."""
@@ -123,8 +138,45 @@ NON_KEY_OPTIONS: frozenset[str] = frozenset(
         "mock_response",
         "metadata",
         "stream",
+        "api_key_env",
+        "deadline",
     }
 )
+
+
+class Deadline:
+    """A point in time by which something must end: ``Deadline(30.0)`` ends 30 s from now.
+
+    Share one object between the backend and the pipeline of a run to bound
+    the whole run (every request, retry and back-off wait); ``clock`` is
+    injectable for tests.
+    """
+
+    def __init__(self, seconds: float, *, clock: Callable[[], float] = time.monotonic) -> None:
+        if not seconds > 0:
+            raise errors.LLMConfigurationError(f"a deadline must be > 0 seconds, not {seconds!r}")
+        self.seconds = float(seconds)
+        self._clock = clock
+        self.end = clock() + self.seconds
+        """The clock's reading at which the deadline is reached."""
+
+    def remaining(self) -> float:
+        """Seconds left (negative once the deadline has passed)."""
+        return self.end - self._clock()
+
+    @property
+    def expired(self) -> bool:
+        """True once the deadline has passed."""
+        return self.remaining() <= 0
+
+    def __repr__(self) -> str:
+        return f"Deadline({self.seconds:g} s, {self.remaining():.1f} s left)"
+
+    @staticmethod
+    def earliest(*deadlines: Deadline | None) -> Deadline | None:
+        """The deadline that ends first (``None`` entries are ignored)."""
+        given = [d for d in deadlines if d is not None]
+        return min(given, key=lambda d: d.remaining()) if given else None
 
 
 def _key_options(options: Mapping[str, Any]) -> dict[str, Any]:
@@ -145,6 +197,13 @@ class Request:
     stage: str | None = None
     trial: int = 0
     attempt: int = 0
+    deadline: Deadline | None = field(default=None, compare=False, repr=False)
+    """The run's deadline, if any: bounds the call, not part of the key."""
+
+    @property
+    def key_options(self) -> dict[str, Any]:
+        """The options that shape the answer (sorted; transport settings left out)."""
+        return _key_options(self.options)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dictionary (options without transport settings)."""
@@ -166,7 +225,17 @@ class Request:
 
 @dataclass(frozen=True)
 class CallRecord:
-    """One LLM call as it goes into a trace."""
+    """One LLM call: a line of a transcript and an entry of ``backend.calls``.
+
+    A failed call has ``error`` (``{"type", "message", "status"}``, ``type``
+    the name of a :mod:`delta.errors` class) and an empty ``text``.
+    ``model`` is the model asked (what a replay is keyed on) and
+    ``response_model`` the one the provider says answered.  ``options`` are
+    the answer-shaping options (``temperature``, ``max_tokens``, ...); the API
+    key and other transport settings are never recorded, the URL is
+    (``url``, ``None`` for the provider's default).  ``call`` numbers the calls
+    of a run from 1 (``0`` outside a transcript).
+    """
 
     stage: str | None
     trial: int
@@ -182,16 +251,41 @@ class CallRecord:
     cached: bool
     key: str
     """The request's :attr:`Request.key` (what a replay is looked up by)."""
+    options: Mapping[str, Any] = field(default_factory=dict)
+    url: str | None = None
+    tries: int = 1
+    error: Mapping[str, Any] | None = None
+    response_model: str | None = None
+    call: int = 0
+    started_at: str | None = None
+    """UTC time the call started (ISO 8601)."""
+
+    @property
+    def ok(self) -> bool:
+        """True if the call was answered."""
+        return self.error is None
+
+    @property
+    def tokens(self) -> int:
+        """Prompt plus completion tokens (``0`` where not reported)."""
+        return (self.prompt_tokens or 0) + (self.completion_tokens or 0)
 
     @classmethod
-    def of(cls, request: Request, completion: Completion) -> CallRecord:
+    def of(
+        cls,
+        request: Request,
+        completion: Completion,
+        *,
+        url: str | None = None,
+        call: int = 0,
+        started_at: str | None = None,
+    ) -> CallRecord:
         """The record of ``request`` answered by ``completion``."""
-        return cls(
-            stage=request.stage,
-            trial=request.trial,
-            attempt=request.attempt,
-            model=completion.model or request.model,
-            messages=request.messages,
+        return cls._for(
+            request,
+            url=url,
+            call=call,
+            started_at=started_at,
             text=completion.text,
             prompt_tokens=completion.prompt_tokens,
             completion_tokens=completion.completion_tokens,
@@ -199,14 +293,227 @@ class CallRecord:
             latency_s=completion.latency_s,
             finish_reason=completion.finish_reason,
             cached=completion.cached,
-            key=request.key,
+            tries=completion.tries,
+            response_model=completion.model or None,
         )
 
+    @classmethod
+    def failed(
+        cls,
+        request: Request,
+        error: BaseException,
+        *,
+        latency_s: float = 0.0,
+        url: str | None = None,
+        call: int = 0,
+        started_at: str | None = None,
+    ) -> CallRecord:
+        """The record of ``request`` that ended with ``error``."""
+        status = getattr(error, "status", None)
+        attempts = getattr(error, "attempts", None)
+        return cls._for(
+            request,
+            url=url if url is not None else getattr(error, "url", None),
+            call=call,
+            started_at=started_at,
+            text="",
+            prompt_tokens=None,
+            completion_tokens=None,
+            cost=None,
+            latency_s=latency_s,
+            finish_reason=None,
+            cached=False,
+            tries=attempts if isinstance(attempts, int) else 1,
+            error={
+                "type": type(error).__name__,
+                "message": str(error),
+                "status": status if isinstance(status, int) else None,
+            },
+        )
+
+    @classmethod
+    def _for(
+        cls,
+        request: Request,
+        *,
+        url: str | None,
+        call: int,
+        started_at: str | None,
+        **answer: Any,
+    ) -> CallRecord:
+        return cls(
+            stage=request.stage,
+            trial=request.trial,
+            attempt=request.attempt,
+            model=request.model,
+            messages=request.messages,
+            key=request.key,
+            options=request.key_options,
+            url=url,
+            call=call,
+            started_at=started_at or now_iso(),
+            **answer,
+        )
+
+    def numbered(self, call: int) -> CallRecord:
+        """The same record with call number ``call``."""
+        return dataclasses_replace(self, call=call)
+
+    def completion(self) -> Completion:
+        """The recorded answer as a :class:`Completion` with ``cached=True``."""
+        return Completion(
+            self.text,
+            self.response_model or self.model,
+            self.prompt_tokens,
+            self.completion_tokens,
+            self.cost,
+            self.latency_s,
+            self.finish_reason,
+            True,
+            self.tries,
+        )
+
+    def exception(self) -> LLMError:
+        """The recorded error as an exception of its recorded class (for replay)."""
+        if self.error is None:
+            raise LLMError(f"call {self.call} (stage {self.stage!r}) was answered, not failed")
+        name = str(self.error.get("type") or "LLMServiceError")
+        message = str(self.error.get("message") or "")
+        cls = getattr(errors, name, None)
+        if isinstance(cls, type) and issubclass(cls, errors.LLMServiceError):
+            status = self.error.get("status")
+            return cls(
+                message,
+                model=self.model,
+                attempts=self.tries,
+                cause_type=name,
+                url=self.url,
+                status=status if isinstance(status, int) else None,
+            )
+        if (
+            isinstance(cls, type)
+            and issubclass(cls, LLMError)
+            and cls is not errors.ReplayMissError
+        ):
+            return cls(message)
+        return errors.LLMServiceError(message, model=self.model, cause_type=name, url=self.url)
+
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dictionary (messages as ``{"role", "content"}``)."""
-        d = asdict(self)
-        d["messages"] = [m.to_dict() for m in self.messages]
-        return d
+        """The transcript line: a JSON-ready dictionary (messages as ``{"role", "content"}``)."""
+        return {
+            "version": TRANSCRIPT_VERSION,
+            "call": self.call,
+            "stage": self.stage,
+            "trial": self.trial,
+            "attempt": self.attempt,
+            "model": self.model,
+            "url": self.url,
+            "options": dict(self.options),
+            "messages": [m.to_dict() for m in self.messages],
+            "response": self.text if self.error is None else None,
+            "finish_reason": self.finish_reason,
+            "prompt_tokens": self.prompt_tokens,
+            "completion_tokens": self.completion_tokens,
+            "cost": self.cost,
+            "latency_s": self.latency_s,
+            "tries": self.tries,
+            "cached": self.cached,
+            "error": dict(self.error) if self.error is not None else None,
+            "response_model": self.response_model,
+            "key": self.key,
+            "started_at": self.started_at,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> CallRecord:
+        """Read a transcript line (also the version-1 lines of older recordings).
+
+        Raises ``KeyError``, ``TypeError`` or ``ValueError`` when ``d`` is not one.
+        """
+        if not isinstance(d, Mapping):
+            raise TypeError(f"a JSON object is expected, not {type(d).__name__}")
+        if "request" in d and "completion" in d:  # version 1: {"key", "request", "completion"}
+            return cls._from_v1(d)
+        if not isinstance(d["key"], str):
+            raise TypeError('"key" must be a string')
+        error = d.get("error")
+        if error is not None and not isinstance(error, Mapping):
+            raise TypeError('"error" must be null or an object')
+        options = d.get("options") or {}
+        if not isinstance(options, Mapping):
+            raise TypeError('"options" must be an object')
+        return cls(
+            stage=_opt_str(d.get("stage")),
+            trial=int(d.get("trial") or 0),
+            attempt=int(d.get("attempt") or 0),
+            model=str(d["model"]),
+            messages=as_messages(_message_list(d["messages"])),
+            text=str(d.get("response") or ""),
+            prompt_tokens=_opt_int(d.get("prompt_tokens")),
+            completion_tokens=_opt_int(d.get("completion_tokens")),
+            cost=_opt_float(d.get("cost")),
+            latency_s=float(d.get("latency_s") or 0.0),
+            finish_reason=_opt_str(d.get("finish_reason")),
+            cached=bool(d.get("cached", False)),
+            key=d["key"],
+            options=dict(options),
+            url=_opt_str(d.get("url")),
+            tries=int(d.get("tries") or 1),
+            error=dict(error) if error is not None else None,
+            response_model=_opt_str(d.get("response_model")),
+            call=int(d.get("call") or 0),
+            started_at=_opt_str(d.get("started_at")),
+        )
+
+    @classmethod
+    def _from_v1(cls, d: Mapping[str, Any]) -> CallRecord:
+        req, comp = d["request"], d["completion"]
+        if not isinstance(req, Mapping) or not isinstance(comp, Mapping):
+            raise TypeError('"request" and "completion" must be objects')
+        if not isinstance(d["key"], str):
+            raise TypeError('"key" must be a string')
+        c = Completion.from_dict(comp)
+        return cls(
+            stage=_opt_str(req.get("stage")),
+            trial=int(req.get("trial") or 0),
+            attempt=int(req.get("attempt") or 0),
+            model=str(req["model"]),
+            messages=as_messages(_message_list(req["messages"])),
+            text=c.text,
+            prompt_tokens=c.prompt_tokens,
+            completion_tokens=c.completion_tokens,
+            cost=c.cost,
+            latency_s=c.latency_s,
+            finish_reason=c.finish_reason,
+            cached=c.cached,
+            key=d["key"],
+            options=dict(req.get("options") or {}),
+            response_model=c.model or None,
+            started_at=_opt_str(d.get("recorded_at")),
+        )
+
+
+def now_iso() -> str:
+    """The current UTC time, ISO 8601 with milliseconds."""
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _opt_str(v: Any) -> str | None:
+    return None if v is None else str(v)
+
+
+def _opt_int(v: Any) -> int | None:
+    return None if v is None else int(v)
+
+
+def _opt_float(v: Any) -> float | None:
+    return None if v is None else float(v)
+
+
+def _message_list(v: Any) -> list[Mapping[str, Any]]:
+    if not isinstance(v, list):
+        raise TypeError('"messages" must be a list')
+    return v
 
 
 @runtime_checkable
@@ -243,6 +550,11 @@ class BaseBackend(ABC):
         """Every call answered so far, in order (append-only; slice it to get a stage's calls)."""
         self._lock = threading.Lock()
 
+    @property
+    def url(self) -> str | None:
+        """The endpoint the calls go to, for records and messages (``None``: not a URL)."""
+        return None
+
     def request(
         self,
         messages: Sequence[Message | Mapping[str, Any]],
@@ -250,6 +562,7 @@ class BaseBackend(ABC):
         stage: str | None = None,
         trial: int = 0,
         attempt: int = 0,
+        deadline: Deadline | None = None,
         **options: Any,
     ) -> Request:
         """The :class:`Request` that :meth:`complete` would send for these arguments."""
@@ -260,45 +573,41 @@ class BaseBackend(ABC):
             stage,
             trial,
             attempt,
+            deadline,
         )
 
     def complete(
         self,
-        messages: Sequence[Message],
+        messages: Sequence[Message | Mapping[str, Any]],
         *,
         stage: str | None = None,
         trial: int = 0,
         attempt: int = 0,
+        deadline: Deadline | None = None,
         **options: Any,
     ) -> Completion:
-        """Answer ``messages`` and log the call in :attr:`calls`."""
-        req = self.request(messages, stage=stage, trial=trial, attempt=attempt, **options)
+        """Answer ``messages`` and log the call in :attr:`calls`.
+
+        ``deadline`` bounds the call (backends that wait, such as
+        :class:`~delta.llm.LiteLLMBackend`, give up when it is reached).
+        """
+        req = self.request(
+            messages, stage=stage, trial=trial, attempt=attempt, deadline=deadline, **options
+        )
         if not req.messages:
             raise LLMError(f"no messages to send (stage {stage!r})")
+        started = now_iso()
         t0 = time.perf_counter()
         completion = self._complete(req)
         if not completion.cached and completion.latency_s == 0.0:
-            completion = _with_latency(completion, time.perf_counter() - t0)
+            completion = dataclasses_replace(completion, latency_s=time.perf_counter() - t0)
         with self._lock:
-            self.calls.append(CallRecord.of(req, completion))
+            self.calls.append(CallRecord.of(req, completion, url=self.url, started_at=started))
         return completion
 
     @abstractmethod
     def _complete(self, request: Request) -> Completion:
         """Answer one request (options already merged with :attr:`defaults`)."""
-
-
-def _with_latency(c: Completion, latency: float) -> Completion:
-    return Completion(
-        c.text,
-        c.model,
-        c.prompt_tokens,
-        c.completion_tokens,
-        c.cost,
-        latency,
-        c.finish_reason,
-        c.cached,
-    )
 
 
 class RecordingBackend(BaseBackend):
@@ -312,10 +621,24 @@ class RecordingBackend(BaseBackend):
         self.inner = inner
 
     def _complete(self, request: Request) -> Completion:
-        return self.inner.complete(
+        return forward(self.inner, request)
+
+
+def forward(inner: LLMBackend, request: Request) -> Completion:
+    """Send ``request`` to another backend (its deadline too, when that one is a :class:`BaseBackend`)."""
+    if isinstance(inner, BaseBackend):
+        return inner.complete(
             request.messages,
             stage=request.stage,
             trial=request.trial,
             attempt=request.attempt,
+            deadline=request.deadline,
             **dict(request.options),
         )
+    return inner.complete(
+        request.messages,
+        stage=request.stage,
+        trial=request.trial,
+        attempt=request.attempt,
+        **dict(request.options),
+    )

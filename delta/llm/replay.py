@@ -1,42 +1,50 @@
-"""Record LLM calls to a JSONL file and replay them later, offline and deterministically."""
+"""Record LLM calls to a transcript and replay them later, offline and deterministically.
+
+The file is a transcript (:mod:`delta.llm.transcript`), the same format a
+run directory's ``transcript.jsonl`` has, so ``ReplayBackend("runs/r1",
+mode="replay")`` replays a run that ``delta run --out runs/r1`` recorded.
+"""
 
 from __future__ import annotations
 
-import json
 import os
 import threading
 from collections.abc import Mapping
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Literal
 
-from delta._jsonl import read_jsonl
-from delta.errors import LLMConfigurationError, ReplayMissError
-from delta.llm.base import BaseBackend, Completion, LLMBackend, Request
+from delta.errors import LLMConfigurationError, LLMError, ReplayMissError
+from delta.llm.base import BaseBackend, CallRecord, Completion, LLMBackend, Request, forward
+from delta.llm.transcript import TRANSCRIPT_FILE, Transcript, read_transcript
 
 __all__ = ["RECORD_FILE", "ReplayBackend", "ReplayMode"]
 
 ReplayMode = Literal["record", "replay", "auto"]
-#: File name used when :class:`ReplayBackend` is given a run directory.
-RECORD_FILE = "llm_calls.jsonl"
-_VERSION = 1
+#: File name used when :class:`ReplayBackend` is given a run directory (the transcript's).
+RECORD_FILE = TRANSCRIPT_FILE
+_LEGACY_FILE = "llm_calls.jsonl"
 
 
 class ReplayBackend(BaseBackend):
-    """Records every call as one JSON line and answers from the recording later.
+    """Records every call in a transcript and answers from the recording later.
 
     ``path`` is a ``.jsonl`` file, or a run directory (an existing directory
-    or a path without a suffix) in which :data:`RECORD_FILE` is used.
+    or a path without a suffix) in which :data:`RECORD_FILE` is used
+    (``llm_calls.jsonl``, the file of older versions, is read when it is the
+    only one there).
 
     Modes:
 
     * ``"record"``: every call goes to ``inner`` and is appended to the file
-      (one line per call, flushed at once, so a crash loses nothing);
+      (one line per call, flushed at once, so a crash loses nothing); a call
+      that fails is recorded with its error;
     * ``"replay"``: answers only from the file; ``inner`` is never called
-      (it may still be given, to supply :attr:`model` and its defaults);
-      a request that was not recorded raises
-      :class:`~delta.errors.ReplayMissError` naming the stage and the key;
-    * ``"auto"``: replay what was recorded, call ``inner`` (and record) for
+      (it may still be given, to supply :attr:`model` and its defaults); a
+      recorded failure is raised again (same class, same message), and a
+      request that was not recorded raises
+      :class:`~delta.errors.ReplayMissError` naming the stage and the call
+      and saying how the request differs from the recording;
+    * ``"auto"``: replay what was answered, call ``inner`` (and record) for
       the rest.
 
     Requests are matched on :attr:`Request.key` - a hash of the model, the
@@ -47,8 +55,9 @@ class ReplayBackend(BaseBackend):
     repeated in ``"replay"`` mode and ``inner`` is asked in ``"auto"`` mode.
 
     Without ``inner`` give ``model`` (and the ``defaults`` the recording was
-    made with); when ``model`` is omitted and the recording holds a single
-    model, that one is used.  Replayed completions have ``cached=True``.
+    made with), or use :meth:`from_recording`, which takes both from the
+    file; when ``model`` is omitted and the recording holds a single model,
+    that one is used.  Replayed completions have ``cached=True``.
     """
 
     def __init__(
@@ -64,20 +73,44 @@ class ReplayBackend(BaseBackend):
             raise LLMConfigurationError(f"unknown replay mode {mode!r} (record, replay or auto)")
         if mode != "replay" and inner is None:
             raise LLMConfigurationError(f"ReplayBackend in {mode!r} mode needs an inner backend")
-        p = Path(path)
-        self.file: Path = p / RECORD_FILE if p.is_dir() or not p.suffix else p
-        """The JSONL file that is read and appended to."""
+        self.file: Path = _record_file(Path(path), mode)
+        """The transcript that is read and appended to."""
         self.mode: ReplayMode = mode
         self.inner = inner
-        self._index: dict[str, list[Completion]] = {}
-        self._requests: list[dict[str, Any]] = []
+        self._index: dict[str, list[CallRecord]] = {}
+        self._records: list[CallRecord] = []
         self._seen: dict[str, int] = {}
-        self._file_lock = threading.Lock()
+        self._calls_made = 0
+        self._state_lock = threading.Lock()
+        self._writer: Transcript | None = None
         if mode != "record":
             self._load()
         if defaults is None:
             defaults = getattr(inner, "defaults", None)
         super().__init__(self._model_name(model, inner), defaults)
+
+    @classmethod
+    def from_recording(cls, path: str | os.PathLike[str]) -> ReplayBackend:
+        """A ``"replay"`` backend with the model and the options of the recording.
+
+        Raises :class:`~delta.errors.LLMConfigurationError` when the file does
+        not exist, holds no call, or was made with several models or option
+        sets (then build the backend with ``model=`` and ``defaults=``).
+        """
+        file = _record_file(Path(path), "replay")
+        if not file.exists():
+            raise LLMConfigurationError(f"no recording to replay: {file} does not exist")
+        records = read_transcript(file)
+        if not records:
+            raise LLMConfigurationError(f"cannot replay from {file}: it has no recorded LLM calls")
+        models = sorted({r.model for r in records})
+        options = {_canonical(r.options) for r in records}
+        if len(models) > 1 or len(options) > 1:
+            raise LLMConfigurationError(
+                f"{file} holds calls with several models or options ({', '.join(models)}); "
+                "build ReplayBackend(path, mode='replay', model=..., defaults=...)"
+            )
+        return cls(file, mode="replay", model=models[0], defaults=dict(records[0].options))
 
     # -- set-up ------------------------------------------------------------------
 
@@ -87,7 +120,7 @@ class ReplayBackend(BaseBackend):
         inner_model = getattr(inner, "model", None)
         if isinstance(inner_model, str):
             return inner_model
-        models = sorted({str(r.get("model")) for r in self._requests})
+        models = sorted({r.model for r in self._records})
         if len(models) == 1:
             return models[0]
         if not models:
@@ -103,104 +136,149 @@ class ReplayBackend(BaseBackend):
             if self.mode == "replay":
                 raise LLMConfigurationError(f"no recording to replay: {self.file} does not exist")
             return
-
-        def entry(value: Any) -> tuple[str, Completion, dict[str, Any]]:
-            key = value["key"]
-            completion = Completion.from_dict(value["completion"])
-            request = value["request"]
-            if not isinstance(key, str) or not isinstance(request, dict):
-                raise TypeError("bad entry")
-            return key, completion, request
-
-        entries, _ = read_jsonl(
-            self.file,
-            entry,
-            what="not a recorded LLM call",
-            expected='a JSON object with "key", "request" and "completion"',
-        )
-        for key, completion, request in entries:
-            self._index.setdefault(key, []).append(completion)
-            self._requests.append(request)
+        for record in read_transcript(self.file):
+            self._index.setdefault(record.key, []).append(record)
+            self._records.append(record)
 
     # -- calls -------------------------------------------------------------------
 
     @property
     def recorded(self) -> int:
         """Number of recorded calls known to this backend (loaded plus new)."""
-        return sum(len(v) for v in self._index.values())
+        with self._state_lock:
+            return len(self._records)
+
+    @property
+    def records(self) -> list[CallRecord]:
+        """The recorded calls (loaded plus new), in order."""
+        with self._state_lock:
+            return list(self._records)
 
     def _complete(self, request: Request) -> Completion:
         key = request.key
-        with self._file_lock:
+        with self._state_lock:
+            self._calls_made += 1
+            call = self._calls_made
             seen = self._seen.get(key, 0)
             self._seen[key] = seen + 1
-            answers = self._index.get(key)
-        if self.mode != "record" and answers:
-            if seen < len(answers):
-                return _cached(answers[seen])
-            if self.mode == "replay":
-                return _cached(answers[-1])
+            entries = list(self._index.get(key, ()))
+        if self.mode == "replay" and entries:
+            entry = entries[min(seen, len(entries) - 1)]
+            if entry.error is not None:
+                raise entry.exception()
+            return entry.completion()
+        if self.mode == "auto":
+            answered = [e for e in entries if e.error is None]
+            if seen < len(answered):
+                return answered[seen].completion()
         if self.mode == "replay":
-            raise ReplayMissError(self._miss_message(request, key), stage=request.stage, key=key)
+            raise ReplayMissError(
+                self._miss_message(request, call), stage=request.stage, key=key, call=call
+            )
         assert self.inner is not None
-        completion = self.inner.complete(
-            request.messages,
-            stage=request.stage,
-            trial=request.trial,
-            attempt=request.attempt,
-            **dict(request.options),
-        )
-        self._append(request, key, completion)
+        try:
+            completion = forward(self.inner, request)
+        except LLMError as exc:
+            self._append(CallRecord.failed(request, exc, url=_url(self.inner)))
+            raise
+        self._append(CallRecord.of(request, completion, url=_url(self.inner)))
         return completion
 
-    def _miss_message(self, request: Request, key: str) -> str:
-        same_stage = [
-            r
-            for r in self._requests
-            if r.get("stage") == request.stage and r.get("trial") == request.trial
-        ]
-        hint = (
-            f"; the recording has {len(same_stage)} call(s) for this stage and trial, "
-            "so the prompt, model or options differ"
-            if same_stage
-            else "; the recording has no call for this stage and trial"
-        )
-        return (
-            f"no recorded answer for stage {request.stage!r} (request {key[:16]}, "
-            f"model {request.model!r}, trial {request.trial}, attempt {request.attempt}) "
-            f"in {self.file}{hint}"
-        )
-
-    def _append(self, request: Request, key: str, completion: Completion) -> None:
-        req = request.to_dict()
-        entry: dict[str, Any] = {
-            "version": _VERSION,
-            "key": key,
-            "recorded_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "request": req,
-            "completion": completion.to_dict(),
-        }
-        line = json.dumps(entry, ensure_ascii=False, default=repr) + "\n"
-        with self._file_lock:
-            self.file.parent.mkdir(parents=True, exist_ok=True)
-            with self.file.open("a", encoding="utf-8") as f:
-                f.write(line)
-                f.flush()
-            self._index.setdefault(key, []).append(completion)
-            self._requests.append(req)
+    def _append(self, record: CallRecord) -> None:
+        with self._state_lock:
+            if self._writer is None:
+                self._writer = Transcript(self.file, append=True)
+            record = self._writer.add(record)
+            self._records.append(record)
+            if record.error is None:
+                self._index.setdefault(record.key, []).append(record)
             # this answer was produced for the current occurrence; do not replay it again
             # for the same occurrence in "auto" mode
-            self._seen[key] = max(self._seen.get(key, 0), len(self._index[key]))
+            answered = [e for e in self._index.get(record.key, ()) if e.error is None]
+            self._seen[record.key] = max(self._seen.get(record.key, 0), len(answered))
+
+    def close(self) -> None:
+        """Close the recording file (a later recorded call opens it again)."""
+        with self._state_lock:
+            if self._writer is not None:
+                self._writer.close()
+                self._writer = None
+
+    # -- a request that was not recorded -----------------------------------------
+
+    def _miss_message(self, request: Request, call: int) -> str:
+        where = (
+            f"call {call} (stage {request.stage!r}, attempt {request.attempt}, "
+            f"trial {request.trial}, request {request.key[:16]})"
+        )
+        with self._state_lock:
+            records = list(self._records)
+        same = [
+            r
+            for r in records
+            if (r.stage, r.trial, r.attempt) == (request.stage, request.trial, request.attempt)
+        ]
+        positional = [r for r in same if r.call == call]
+        candidate = positional[0] if positional else (same[0] if same else None)
+        if candidate is None:
+            stages = sorted({str(r.stage) for r in records})
+            return (
+                f"replay of {self.file}: {where} is not in the recording, which has "
+                f"{len(records)} call(s) (stages: {', '.join(stages) or 'none'}); the run "
+                "makes calls the recorded one did not"
+            )
+        return (
+            f"replay of {self.file}: {where} differs from recorded call {candidate.call}: "
+            f"{difference(candidate, request)}"
+        )
 
 
-def _cached(c: Completion) -> Completion:
-    return Completion(
-        c.text,
-        c.model,
-        c.prompt_tokens,
-        c.completion_tokens,
-        c.cost,
-        c.latency_s,
-        c.finish_reason,
-        True,
-    )
+def difference(recorded: CallRecord, request: Request) -> str:
+    """How ``request`` differs from ``recorded``, in one line (model, options or the messages)."""
+    if recorded.model != request.model:
+        return f"the model differs (recorded {recorded.model!r}, now {request.model!r})"
+    now_options = request.key_options
+    if dict(recorded.options) != now_options:
+        return f"the options differ (recorded {dict(recorded.options)}, now {now_options})"
+    old, new = recorded.messages, request.messages
+    for i, (a, b) in enumerate(zip(old, new, strict=False), start=1):
+        if a.role != b.role:
+            return f"message {i} has role {b.role!r}, recorded {a.role!r}"
+        if a.content != b.content:
+            at = next(
+                (k for k, (x, y) in enumerate(zip(a.content, b.content, strict=False)) if x != y),
+                min(len(a.content), len(b.content)),
+            )
+            return (
+                f"the prompt differs: message {i} ({b.role}) at character {at + 1}: recorded "
+                f"{_excerpt(a.content, at)}, now {_excerpt(b.content, at)}"
+            )
+    if len(old) != len(new):
+        return f"the prompt has {len(new)} message(s), the recording {len(old)}"
+    return "the request differs from the recording in a way that changes its key"
+
+
+def _excerpt(text: str, at: int, width: int = 30) -> str:
+    start = max(0, at - width // 2)
+    piece = ("..." if start else "") + text[start : start + width]
+    return repr(piece + ("..." if start + width < len(text) else ""))
+
+
+def _record_file(p: Path, mode: str) -> Path:
+    if p.is_dir() or not p.suffix:
+        current, legacy = p / RECORD_FILE, p / _LEGACY_FILE
+        if mode != "record" and not current.exists() and legacy.exists():
+            return legacy
+        return current
+    return p
+
+
+def _canonical(options: Mapping[str, Any]) -> str:
+    import json
+
+    return json.dumps(dict(options), sort_keys=True, default=repr)
+
+
+def _url(backend: Any) -> str | None:
+    url = getattr(backend, "url", None)
+    return url if isinstance(url, str) else None

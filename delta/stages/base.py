@@ -1,8 +1,8 @@
 """The :class:`Stage` contract, the per-run :class:`StageContext` and the repair loop.
 
-A stage is a plain class with a typed ``run()``::
+A stage is a plain class with a typed ``run()``, generic in its output::
 
-    class MyPruning(Stage):
+    class MyPruning(Stage[PruningOutput]):
         name = "scene_graph_pruning"
 
         def run(self, ctx: StageContext, *, scene: SceneGraph, goal: str) -> PruningOutput:
@@ -11,11 +11,13 @@ A stage is a plain class with a typed ``run()``::
 * The keyword-only parameters of ``run`` (after ``ctx``) are the stage's
   *inputs*; those without a default are required.
 * The return annotation is a dataclass whose fields are the stage's
-  *outputs*.
-* The pipeline reads both from the signature, so it can check that adjacent
-  stages fit (every required input is produced earlier or given to
-  :meth:`~delta.pipeline.Pipeline.run`, with compatible types) before any
-  LLM call is paid for.
+  *outputs*; ``Stage[PruningOutput]`` declares the same for type checkers
+  (mypy flags a ``run`` that returns something else; a bare ``Stage`` means
+  ``Stage[Any]``).
+* The pipeline reads both from the signature, so it checks that the stages
+  fit (every required input is produced by an earlier stage or is an input
+  of the pipeline, with compatible types) when it is built, before any LLM
+  call is paid for.
 
 Constructors are light: they store their keyword parameters unchanged (as
 scikit-learn estimators do) and :meth:`Stage.get_params` returns them.
@@ -30,10 +32,41 @@ import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar
 
-from delta.errors import DeltaError, InputError, LLMError, PDDLSemanticError, StageError
+from delta.errors import (
+    DeltaError,
+    InputError,
+    LLMBadResponseError,
+    LLMDeadlineError,
+    LLMError,
+    PDDLSemanticError,
+    PipelineError,
+    PipelineWiringError,
+    StageError,
+)
+from delta.llm.base import (
+    BaseBackend,
+    CallRecord,
+    Completion,
+    Deadline,
+    LLMBackend,
+    Message,
+    Request,
+    as_messages,
+    now_iso,
+)
+from delta.llm.transcript import Transcript
 from delta.outcomes import Outcome
+from delta.planning.planner import Planner
+
+if TYPE_CHECKING:
+    import typing_extensions
+
+    #: The output dataclass of a stage (``Stage`` alone means ``Stage[Any]``).
+    OutT = typing_extensions.TypeVar("OutT", default=Any)
+else:
+    OutT = TypeVar("OutT")
 
 __all__ = [
     "CheckFailure",
@@ -78,24 +111,30 @@ class LLMAttempt:
 
 @dataclass(frozen=True)
 class StageSpec:
-    """The inputs and outputs a stage declares through its ``run()`` signature."""
+    """The inputs and outputs a stage declares through its ``run()`` signature.
+
+    ``required`` and ``optional`` map input names to their annotated types,
+    ``outputs`` the output dataclass's field names to theirs; ``output_type``
+    is that dataclass (``None`` when ``run`` is not annotated with one).
+    """
 
     name: str
     required: dict[str, Any]
     optional: dict[str, Any]
     outputs: dict[str, Any]
+    output_type: type | None = None
 
 
-class Stage:
-    """Base class of pipeline stages.  See the module docstring for the contract."""
+class Stage(Generic[OutT]):
+    """Base class of pipeline stages, generic in the output dataclass; see the module docstring."""
 
     name: ClassVar[str] = "stage"
     """The slot the stage fills (stages that can replace each other share it)."""
     uses_llm: ClassVar[bool] = False
     """True if :meth:`run` calls the LLM (the pipeline then requires a backend)."""
 
-    #: ``run(self, ctx, *, inputs...) -> OutputDataclass``: defined by every subclass.
-    run: Callable[..., Any]
+    #: ``run(self, ctx, *, inputs...) -> OutT``: defined by every subclass.
+    run: Callable[..., OutT]
 
     def get_params(self) -> dict[str, Any]:
         """The constructor's keyword parameters, as stored on the instance."""
@@ -112,17 +151,19 @@ class Stage:
 
     @classmethod
     def spec(cls) -> StageSpec:
-        """Read the stage's inputs and outputs from the signature of :meth:`run`."""
-        fn = getattr(cls, "run", None)
-        if fn is None:
-            from delta.errors import PipelineError
+        """Read the stage's inputs and outputs from the signature of :meth:`run`.
 
+        Raises :class:`~delta.errors.PipelineError` when ``run`` is missing or
+        its annotations cannot be resolved, and
+        :class:`~delta.errors.PipelineWiringError` (a ``TypeError``) when it
+        returns something other than the class's ``Stage[...]`` parameter.
+        """
+        fn = getattr(cls, "run", None)
+        if fn is None or not callable(fn):
             raise PipelineError(f"stage {cls.__name__} does not define run()")
         try:
             hints = typing.get_type_hints(fn)
         except Exception as e:  # unresolvable annotation: a plug-in bug worth a clear message
-            from delta.errors import PipelineError
-
             raise PipelineError(
                 f"stage {cls.__name__}: cannot resolve the annotations of run(): {e}"
             ) from None
@@ -135,11 +176,34 @@ class Stage:
             target = required if p.default is inspect.Parameter.empty else optional
             target[pname] = hints.get(pname, Any)
         ret = hints.get("return")
+        declared = declared_output(cls)
+        if declared is not None:
+            if ret is None:
+                ret = declared
+            elif not (isinstance(ret, type) and issubclass(ret, declared)):
+                raise PipelineWiringError(
+                    f"stage {cls.__name__} is a Stage[{declared.__name__}] but its run() "
+                    f"returns {getattr(ret, '__name__', ret)}"
+                )
         outputs: dict[str, Any] = {}
-        if ret is not None and dataclasses.is_dataclass(ret):
+        output_type: type | None = None
+        if isinstance(ret, type) and dataclasses.is_dataclass(ret):
+            output_type = ret
             out_hints = typing.get_type_hints(ret)
             outputs = {f.name: out_hints.get(f.name, Any) for f in dataclasses.fields(ret)}
-        return StageSpec(cls.name, required, optional, outputs)
+        return StageSpec(cls.name, required, optional, outputs, output_type)
+
+
+def declared_output(cls: type) -> type | None:
+    """The ``X`` of the nearest ``Stage[X]`` base of ``cls`` (``None``: none, or ``Any``)."""
+    for klass in cls.__mro__:
+        for base in getattr(klass, "__orig_bases__", ()):
+            if typing.get_origin(base) is Stage:
+                args = typing.get_args(base)
+                if args and isinstance(args[0], type):
+                    return args[0]
+                return None
+    return None
 
 
 @dataclass
@@ -150,10 +214,10 @@ class StageContext:
     """
 
     stage: str
-    llm: Any = None
+    llm: LLMBackend | None = None
     """The :class:`~delta.llm.LLMBackend`, or ``None`` for an offline run."""
-    planner: Any = None
-    """The :class:`~delta.planning.Planner` for planning stages."""
+    planner: Planner | None = None
+    """The :class:`~delta.planning.Planner` for planning stages (``None``: the built-in one)."""
     repair_attempts: int = 2
     """How many times a failed LLM output is sent back for repair."""
     trial: int = 0
@@ -163,45 +227,96 @@ class StageContext:
     events: list[str] = field(default_factory=list)
     """Notes for the trace (policy decisions such as merged sub-goals)."""
     llm_calls: list[dict[str, Any]] = field(default_factory=list)
+    """This stage's calls, answered or failed, as transcript lines (:meth:`CallRecord.to_dict`)."""
+    deadline: Deadline | None = None
+    """The run's deadline: no LLM call starts after it, and each call ends by it."""
+    transcript: Transcript | None = None
+    """The run's transcript: every call is numbered and written there as it ends."""
 
     def note(self, message: str) -> None:
         """Record an event in the trace."""
         self.events.append(message)
 
-    def complete(self, messages: Sequence[Any], *, attempt: int = 0) -> str:
-        """One LLM call for this stage; recorded in the trace.  Returns the text."""
-        if self.llm is None:
+    def complete(self, messages: Sequence[Message | Mapping[str, Any]], *, attempt: int = 0) -> str:
+        """One LLM call for this stage, recorded in the trace (also when it fails); the text.
+
+        Raises the backend's :class:`~delta.errors.LLMError` (after recording
+        it) and :class:`~delta.errors.LLMDeadlineError` once the run's
+        deadline has passed, without calling the backend.
+        """
+        llm = self.llm
+        if llm is None:
             raise StageError(
                 f"stage {self.stage!r} needs an LLM backend but the pipeline has none",
                 stage=self.stage,
                 check=Outcome.LLM_ERROR.value,
             )
+        request = self._request(llm, messages, attempt)
+        url = _url_of(llm)
+        started = now_iso()
         t0 = time.perf_counter()
-        completion = self.llm.complete(
-            list(messages),
-            stage=self.stage,
-            trial=self.trial,
-            attempt=attempt,
-            **dict(self.llm_options),
+        try:
+            if self.deadline is not None and self.deadline.expired:
+                at = f" at {url}" if url else ""
+                raise LLMDeadlineError(
+                    f"{request.model}{at}: the deadline of {self.deadline.seconds:g} s was "
+                    f"reached before an LLM call of stage {self.stage!r}",
+                    model=request.model,
+                    attempts=0,
+                    url=url,
+                )
+            if isinstance(llm, BaseBackend):
+                answer: Any = llm.complete(
+                    request.messages,
+                    stage=self.stage,
+                    trial=self.trial,
+                    attempt=attempt,
+                    deadline=self.deadline,
+                    **dict(self.llm_options),
+                )
+            else:
+                answer = llm.complete(
+                    list(messages),  # type: ignore[arg-type]  # dicts are accepted too
+                    stage=self.stage,
+                    trial=self.trial,
+                    attempt=attempt,
+                    **dict(self.llm_options),
+                )
+            completion = _as_completion(answer, request, time.perf_counter() - t0)
+        except LLMError as e:
+            failed = CallRecord.failed(
+                request, e, latency_s=time.perf_counter() - t0, url=url, started_at=started
+            )
+            self._log(failed)
+            raise
+        self._log(CallRecord.of(request, completion, url=url, started_at=started))
+        return completion.text
+
+    def _request(
+        self, llm: LLMBackend, messages: Sequence[Message | Mapping[str, Any]], attempt: int
+    ) -> Request:
+        if isinstance(llm, BaseBackend):
+            return llm.request(
+                messages, stage=self.stage, trial=self.trial, attempt=attempt, **self.llm_options
+            )
+        model = getattr(llm, "model", None)
+        return Request(
+            model if isinstance(model, str) else type(llm).__name__,
+            as_messages(messages),
+            dict(self.llm_options),
+            self.stage,
+            self.trial,
+            attempt,
         )
-        record: dict[str, Any] = {
-            "stage": self.stage,
-            "attempt": attempt,
-            "messages": [_message_dict(m) for m in messages],
-            "response": completion.text,
-            "latency_s": getattr(completion, "latency_s", time.perf_counter() - t0),
-            "prompt_tokens": getattr(completion, "prompt_tokens", None),
-            "completion_tokens": getattr(completion, "completion_tokens", None),
-            "cost": getattr(completion, "cost", None),
-            "model": getattr(completion, "model", None),
-        }
-        self.llm_calls.append(record)
-        text: str = completion.text
-        return text
+
+    def _log(self, record: CallRecord) -> None:
+        if self.transcript is not None:
+            record = self.transcript.add(record)
+        self.llm_calls.append(record.to_dict())
 
     def ask(
         self,
-        messages: Sequence[Any],
+        messages: Sequence[Message | Mapping[str, Any]],
         parse: Callable[[str], T],
         *,
         checks: Sequence[Callable[[T], Sequence[CheckFailure]]] = (),
@@ -217,17 +332,15 @@ class StageContext:
         message; the default lists the problems) up to
         :attr:`repair_attempts` times.  When repair fails,
         :class:`~delta.errors.StageError` names the check of the last
-        attempt's first failure and carries every attempt.
+        attempt's first failure and carries every attempt.  An
+        :class:`~delta.errors.LLMError` (the service failed) is not repaired:
+        it ends the stage at once.
         """
-        convo = list(messages)
+        convo: list[Message | Mapping[str, Any]] = list(messages)
         last_failures: list[CheckFailure] = []
         for attempt in range(self.repair_attempts + 1):
-            try:
-                text = self.complete(convo, attempt=attempt)
-            except LLMError:
-                raise
+            text = self.complete(convo, attempt=attempt)
             failures: list[CheckFailure] = []
-            value: T | None = None
             try:
                 value = parse(text)
             except PDDLSemanticError as e:
@@ -236,12 +349,13 @@ class StageContext:
                 failures = [CheckFailure(Outcome.PARSE_ERROR, _diag_text(e))]
             except DeltaError as e:
                 failures = [CheckFailure(Outcome.PARSE_ERROR, str(e))]
-            if not failures:
+            else:
                 for check in checks:
-                    failures.extend(check(value))  # type: ignore[arg-type]
+                    failures.extend(check(value))
+                if not failures:
+                    self.attempts.append(LLMAttempt(attempt, text, []))
+                    return value
             self.attempts.append(LLMAttempt(attempt, text, list(failures)))
-            if not failures:
-                return value  # type: ignore[return-value]
             last_failures = failures
             if attempt < self.repair_attempts:
                 convo.append(_assistant(text))
@@ -259,6 +373,43 @@ class StageContext:
         )
 
 
+def _url_of(llm: object) -> str | None:
+    url = getattr(llm, "url", None)
+    return url if isinstance(url, str) else None
+
+
+def _as_completion(answer: Any, request: Request, latency: float) -> Completion:
+    """A backend's answer as a :class:`Completion` (third-party backends may return look-alikes)."""
+    if isinstance(answer, Completion):
+        return answer
+    text = getattr(answer, "text", None)
+    if not isinstance(text, str):
+        raise LLMBadResponseError(
+            f"{request.model}: the backend returned {type(answer).__name__}, not a Completion "
+            f"with a text (stage {request.stage!r})",
+            model=request.model,
+        )
+
+    def number(name: str) -> Any:
+        v = getattr(answer, name, None)
+        return v if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+    prompt, completion = number("prompt_tokens"), number("completion_tokens")
+    return Completion(
+        text=text,
+        model=str(getattr(answer, "model", None) or request.model),
+        prompt_tokens=int(prompt) if prompt is not None else None,
+        completion_tokens=int(completion) if completion is not None else None,
+        cost=number("cost"),
+        latency_s=float(number("latency_s") or latency),
+        finish_reason=_opt_str(getattr(answer, "finish_reason", None)),
+    )
+
+
+def _opt_str(v: Any) -> str | None:
+    return None if v is None else str(v)
+
+
 def default_repair_text(failures: Sequence[CheckFailure]) -> str:
     """The default repair request: the problems, one per line, and what to do."""
     lines = ["Your answer has the following problems:"]
@@ -273,27 +424,11 @@ def _diag_text(e: InputError) -> str:
     return "\n".join(d.format(snippet=True) for d in e.diagnostics[:20])
 
 
-def _message_dict(m: Any) -> dict[str, Any]:
-    if isinstance(m, Mapping):
-        return dict(m)
-    if dataclasses.is_dataclass(m) and not isinstance(m, type):
-        return dataclasses.asdict(m)
-    dump = getattr(m, "model_dump", None)
-    if callable(dump):
-        out: dict[str, Any] = dump()
-        return out
-    return {"content": str(m)}
-
-
-def _assistant(text: str) -> Any:
-    from delta.llm.base import Message
-
+def _assistant(text: str) -> Message:
     return Message(role="assistant", content=text)
 
 
-def _user(text: str) -> Any:
-    from delta.llm.base import Message
-
+def _user(text: str) -> Message:
     return Message(role="user", content=text)
 
 
@@ -307,8 +442,6 @@ def check_stage(stage: Stage) -> StageSpec:
     :class:`~delta.errors.PipelineError` describing the first violation.
     """
     import pickle
-
-    from delta.errors import PipelineError
 
     cls = type(stage)
     if not isinstance(stage, Stage):

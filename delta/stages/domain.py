@@ -38,7 +38,7 @@ def action_names_in(knowledge: str) -> list[str]:
     return [m.group(1).lower() for m in _ACTION_HEAD.finditer(knowledge)]
 
 
-class DomainGeneration(Stage):
+class DomainGeneration(Stage[DomainOutput]):
     """The LLM writes the PDDL domain from NL domain knowledge.
 
     ``template`` replaces the built-in prompt (a path or template text).
@@ -84,7 +84,7 @@ class DomainGeneration(Stage):
         return DomainOutput(ctx.ask(messages, parse, checks=[actions]))
 
 
-class BuiltinDomain(Stage):
+class BuiltinDomain(Stage[DomainOutput]):
     """Offline domain stage: the domain of the task (or the one given to the run)."""
 
     name = "domain_generation"

@@ -35,7 +35,7 @@ class ProblemOutput:
     problem: Problem
 
 
-class ProblemGeneration(Stage):
+class ProblemGeneration(Stage[ProblemOutput]):
     """The LLM writes the PDDL problem; see the module docstring.
 
     ``checks`` selects the scene-grounding checks (all by default).
@@ -85,7 +85,7 @@ class ProblemGeneration(Stage):
         return ProblemOutput(ctx.ask(messages, parse, checks=[grounded]))
 
 
-class CompileProblem(Stage):
+class CompileProblem(Stage[ProblemOutput]):
     """Offline problem stage: compile the pruned scene with the task's mapping and goal."""
 
     name = "problem_generation"
