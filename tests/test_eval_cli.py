@@ -45,11 +45,65 @@ def test_dry_run_json_and_sweep_labels(capsys: pytest.CaptureFixture[str]) -> No
 
 def test_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["eval", "--methods", "delta"]) == 2  # no --out
-    assert main(["eval", "--methods", "gpt-planner", "--out", str(tmp_path / "x")]) == 2
+    with pytest.raises(SystemExit) as info:  # a usage error of the flag
+        main(["eval", "--methods", "gpt-planner", "--out", str(tmp_path / "x")])
+    assert info.value.code == 2
     assert main(["eval", "--domains", "cooking", "--out", str(tmp_path / "y"), "--dry-run"]) == 2
-    assert main(["eval", "--error-rates", "0,x", "--out", str(tmp_path / "z")]) == 2
+    with pytest.raises(SystemExit) as info:
+        main(["eval", "--error-rates", "0,x", "--out", str(tmp_path / "z")])
+    assert info.value.code == 2
     err = capsys.readouterr().err
-    assert "gpt-planner" in err and "cooking" in err
+    assert "gpt-planner" in err and "cooking" in err and "--error-rates" in err
+
+
+#: The ten bad values of the issue, each with the flag its message must name.
+BAD_FLAGS = [
+    (["--limit", "-1"], "--limit"),
+    (["--limit", "0"], "--limit"),
+    (["--time-limit", "0"], "--time-limit"),
+    (["--service-error-rate", "3"], "--service-error-rate"),
+    (["--failures", "bogus_kind"], "--failures"),
+    (["--repair-attempts", "-1"], "--repair-attempts"),
+    (["--methods", ","], "--methods"),
+    (["--trials", "0"], "--trials"),
+    (["--error-rate", "-0.5"], "--error-rate"),
+    (["--budget-expansions", "-5"], "--budget-expansions"),
+]
+
+
+@pytest.mark.parametrize("dry_run", [False, True])
+@pytest.mark.parametrize(("bad", "flag"), BAD_FLAGS, ids=[" ".join(b) for b, _ in BAD_FLAGS])
+def test_every_bad_flag_value_is_a_usage_error(
+    bad: list[str], flag: str, dry_run: bool, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "never"
+    argv = ["eval", "--domains", "laundry", "--out", str(out), *bad]
+    with pytest.raises(SystemExit) as info:
+        main([*argv, "--dry-run"] if dry_run else argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"argument {flag}:" in err and bad[-1] in err and "Traceback" not in err
+    assert not out.exists()  # refused before anything ran
+
+
+def test_bad_flags_leave_no_traceback_from_the_command(tmp_path: Path) -> None:
+    env = {**os.environ, "LITELLM_LOCAL_MODEL_COST_MAP": "True"}
+    for bad, flag in BAD_FLAGS[:3]:
+        done = subprocess.run(
+            [sys.executable, "-m", "delta", "eval", "--out", str(tmp_path / "x"), *bad],
+            cwd=ROOT, env=env, capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert done.returncode == 2, done.stderr
+        assert "Traceback" not in done.stderr and f"argument {flag}:" in done.stderr
+        assert done.stderr.startswith("usage: delta eval")
+
+
+def test_ray_address_needs_the_ray_executor(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "x"
+    assert main(["eval", "--ray-address", "127.0.0.1:1", "--out", str(out)]) == 2
+    assert "--executor ray" in capsys.readouterr().err and not out.exists()
 
 
 def test_sigkill_mid_run_then_resume_gives_one_record_per_trial(tmp_path: Path) -> None:
@@ -57,7 +111,8 @@ def test_sigkill_mid_run_then_resume_gives_one_record_per_trial(tmp_path: Path) 
     trials = 10
     cmd = [sys.executable, "-m", "delta", "eval", "--methods", "llm-as-planner,delta",
            "--domains", "laundry", "--scenes", "ashgrove", "--trials", str(trials),
-           "--out", str(out), "--optimal-time-limit", "0", "--no-report"]  # fmt: skip
+           "--out", str(out), "--optimal-time-limit", "0", "--no-report",
+           "--budget-expansions", "3000"]  # fmt: skip
     env = {**os.environ, "LITELLM_LOCAL_MODEL_COST_MAP": "True"}
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)  # fmt: skip
@@ -89,7 +144,8 @@ def test_sigkill_mid_run_then_resume_gives_one_record_per_trial(tmp_path: Path) 
 def test_eval_then_report_commands(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "e"
     code = main(["eval", "--methods", "llm-as-planner,llm-genplan", "--domains", "laundry",
-                 "--trials", "2", "--out", str(out), "--optimal-time-limit", "0", "--time-limit", "2",
+                 "--trials", "2", "--out", str(out), "--optimal-time-limit", "0",
+                 "--budget-expansions", "3000",
                  "--error-rate", "0.5", "--seed", "3", "--quiet"])  # fmt: skip
     assert code == 0
     assert (out / "report.md").exists() and (out / "table2.csv").exists()
@@ -100,3 +156,16 @@ def test_eval_then_report_commands(tmp_path: Path, capsys: pytest.CaptureFixture
     for name in ("report.md", "table2.csv", "table3.csv", "failures.csv"):
         assert (tmp_path / "rep" / name).exists()
     assert main(["report", str(tmp_path / "nothing")]) == 2
+
+
+def test_progress_on_stderr_and_nothing_with_quiet(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["eval", "--methods", "llm-as-planner", "--domains", "laundry", "--trials", "2",
+            "--budget-expansions", "3000", "--no-report"]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "loud")]) == 0
+    err = capsys.readouterr().err
+    assert "delta eval: optimal plans 1/1 done" in err  # the precompute shows too
+    assert "delta eval: trials 2/2 done, 0 failed" in err and "ETA" in err
+    assert main([*argv, "--out", str(tmp_path / "quiet"), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""

@@ -1,10 +1,11 @@
-"""run_experiment with the simulated LLM: records, optimum cache, resume, executors, sweeps."""
+"""run_experiment with the simulated LLM: records, optimum cache, resume, executors, sweeps.
+
+Every planner call is bounded by expanded nodes (``budget_expansions``), never by the clock.
+"""
 
 from __future__ import annotations
 
 import json
-import pickle
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -12,13 +13,23 @@ import pytest
 
 from delta.datasets import load
 from delta.errors import InputError, LLMServiceError
-from delta.evaluation import ProcessPlanner, ResultsStore, SimulatedLLM, run_experiment, run_trial
+from delta.evaluation import (
+    ResultsStore,
+    SimulatedLLM,
+    comparable,
+    resume_experiment,
+    run_experiment,
+    run_trial,
+)
 from delta.evaluation.metrics import planning_table, robustness_table
+from delta.evaluation.provenance import PROVENANCE_KEYS
 from delta.evaluation.report import write_report
 from delta.evaluation.runner import EvalConfig, TrialSpec, plan_trials
 from delta.llm import BaseBackend, Completion, Request
 from delta.outcomes import Outcome
-from delta.planning import NativePlanner
+
+#: The expansion budget of the tests' planner calls (the 43-item office house needs more).
+BUDGET = 3000
 
 
 def lines(path: Path) -> list[dict[str, Any]]:
@@ -34,23 +45,33 @@ def test_acceptance_decomposition_beats_undecomposed(tmp_path: Path) -> None:
         scenes=["ashgrove", "cloverdale"],
         trials=1,
         out=out,
-        time_limit=2.0,
-        method_options={"delta": {"time_limit": 30.0}},  # decomposed: never near a limit
+        budget_expansions=BUDGET,
     )
     assert res.ran == 6 and not res.crashed
     recs = lines(out / "results.jsonl")
     assert len(recs) == 6
     by = {(r["method"], r["domain"]): r for r in recs}
     assert all(by[("delta", d)]["outcome"] == "success" for d in ("laundry", "office"))
-    # the undecomposed office problem of the whole 43-item house does not solve in 2 s
+    # the undecomposed office problem of the whole 43-item house needs more than the budget
     assert by[("llm+p", "office")]["outcome"] == "planner_timeout"
+    assert by[("llm+p", "office")]["expanded"] == BUDGET
+    assert "expansion limit of 3000" in by[("llm+p", "office")]["error"]
     assert by[("delta-nodp", "office")]["outcome"] in ("planner_timeout", "success")
     for d in ("laundry", "office"):
         dp, nodp = by[("delta", d)], by[("delta-nodp", d)]
         assert dp["expanded"] * 5 < nodp["expanded"]
-    # Wall time only where the gap is wide (about 10x; laundry's 2-3x gap is
-    # within one garbage collection of a long test session).
-    assert by[("delta", "office")]["planning_time"] < by[("delta-nodp", "office")]["planning_time"]
+    # the records say under which limits they ran, and where they come from
+    assert {(r["budget_expansions"], r["time_limit"], r["executor"]) for r in recs} == {
+        (BUDGET, None, "local")
+    }
+    for r in recs:
+        assert set(PROVENANCE_KEYS) <= set(r)
+        assert r["seed"] == 0 and r["model"] == "simulated"
+        assert r["model_parameters"] == {
+            "error_rate": 0.0, "failure_kinds": None, "service_error_rate": 0.0
+        }  # fmt: skip
+        assert r["python"].split()[0] in ("CPython", "PyPy") and r["delta_version"]
+        assert isinstance(r["compiled_planner"], bool) and r["git_commit"]
     # optimum: the small laundry house solves optimally, cached once per pair
     opt = json.loads((out / "optimal.json").read_text())
     assert set(opt) == {"laundry/ashgrove", "office/cloverdale"}
@@ -78,22 +99,41 @@ def test_acceptance_decomposition_beats_undecomposed(tmp_path: Path) -> None:
     assert {"table2", "table3", "failures"} <= set(rep.csv)
 
 
+class Flaky:
+    """A backend factory whose service is down for the first ``down`` trials (picklable)."""
+
+    def __init__(self, down: int) -> None:
+        self.down = down
+
+    def __call__(self, spec: TrialSpec, inst: Any) -> Any:
+        if self.down > 0:
+            self.down -= 1
+            return Unavailable()
+        return SimulatedLLM(inst)
+
+
 def test_resume_skips_done_and_retries_llm_service_errors(tmp_path: Path) -> None:
     out = tmp_path / "r"
     kw: dict[str, Any] = dict(
         methods=["llm-as-planner"], domains=["laundry"], scenes=["ashgrove"], trials=3, out=out,
-        optimal_time_limit=0,
+        optimal_time_limit=0, budget_expansions=BUDGET,
     )  # fmt: skip
-    first = run_experiment(service_error_rate=1.0, **kw)
+    first = run_experiment(llm=Flaky(3), **kw)
     assert [r["outcome"] for r in first.records] == ["llm_error"] * 3
-    with pytest.raises(InputError):  # an existing run is never overwritten by accident
+    with pytest.raises(InputError, match="holds a study"):  # never overwritten by accident
         run_experiment(**kw)
-    again = run_experiment(resume=True, **kw)
+    with pytest.raises(InputError) as info:  # a resumed study keeps its settings
+        run_experiment(resume=True, **{**kw, "trials": 4})
+    assert info.value.first is not None and info.value.first.path == "trials"
+    again = run_experiment(resume=True, llm=Flaky(0), **kw)
     assert again.ran == 3 and again.skipped == 0
     assert [r["outcome"] for r in lines(out / "results.jsonl")] == ["success"] * 3
-    third = run_experiment(resume=True, **kw)
+    third = resume_experiment(out)
     assert third.ran == 0 and third.skipped == 3
     assert len(lines(out / "results.jsonl")) == 3
+    plan = json.loads((out / "experiment.json").read_text())
+    assert plan["trial_count"] == 3 and len(plan["plan"]) == 3 and len(plan["sessions"]) == 3
+    assert [s["ran"] for s in plan["sessions"]] == [3, 3, 0]
 
 
 def test_dry_run_and_limit_list_trials_without_running(tmp_path: Path) -> None:
@@ -160,7 +200,8 @@ def test_ground_truth_validation_catches_an_unchecked_wrong_neighbor(
             inst, error_rate=1.0, seed=seed, kinds=["wrong_neighbor"], stages=["problem_generation"]
         )
         spec = TrialSpec("delta", "delta", "laundry", "ashgrove", seed, "ashgrove", "laundry")
-        rec = run_trial(spec, EvalConfig(time_limit=10, seed=seed), llm=llm)
+        config = EvalConfig(time_limit=None, budget_expansions=BUDGET, seed=seed)
+        rec = run_trial(spec, config, llm=llm)
         outcomes.add(rec["outcome"])
         if rec["outcome"] == "invalid_plan":
             assert rec["failed_stage"] == "ground_truth_validation"
@@ -185,8 +226,8 @@ def test_robustness_repair_loop_raises_success(tmp_path: Path) -> None:
         seed=7,
         failure_kinds=KINDS,
         optimal_time_limit=0,
-        time_limit=10,
-        executor=ThreadPoolExecutor(max_workers=2),
+        budget_expansions=BUDGET,
+        workers=2,
     )
     assert len(res.records) == 24
     assert {r["method"] for r in res.records} == {
@@ -203,34 +244,31 @@ def test_robustness_repair_loop_raises_success(tmp_path: Path) -> None:
     assert "Robustness" in text and "err 0.5" in text
 
 
-def test_process_planner_solves_in_a_worker_process_and_pickles() -> None:
-    inst = load(scene="ashgrove", task="laundry")
-    sub = inst.subgoals[0].goal
-    problem = inst.problem(goal=sub)
-    pp = ProcessPlanner(NativePlanner(), workers=1)
-    res = pp.solve(inst.domain, problem, time_limit=20)
-    assert res.solved and res.plan is not None
-    clone = pickle.loads(pickle.dumps(pp))
-    again = clone.solve(inst.domain, problem, time_limit=20)
-    assert again.solved and len(again.plan) == len(res.plan)
-    assert pp.name == clone.name == NativePlanner().name
-    from delta.evaluation.runner import _shutdown_pools
-
-    _shutdown_pools()
-
-
-def test_workers_plan_in_processes_and_records_are_one_per_trial(tmp_path: Path) -> None:
-    out = tmp_path / "w"
-    run_experiment(
-        methods=["llm-as-planner", "delta"], domains=["laundry"], scenes=["ashgrove"], trials=2,
-        out=out, workers=2, optimal_time_limit=0, time_limit=20,
+def test_workers_run_trials_in_processes_with_the_same_records(tmp_path: Path) -> None:
+    kw: dict[str, Any] = dict(
+        methods=["llm-as-planner", "delta", "llm+p"], domains=["laundry"], scenes=["ashgrove"],
+        trials=2, optimal_time_limit=0, budget_expansions=BUDGET, error_rate=0.3, seed=5,
     )  # fmt: skip
-    recs = ResultsStore.load(out)
+    one = run_experiment(out=tmp_path / "one", **kw)
+    two = run_experiment(out=tmp_path / "two", workers=2, **kw)
+    recs = ResultsStore.load(tmp_path / "two")
     keys = [(r["method"], r["domain"], r["scene"], r["trial"]) for r in recs]
-    assert len(keys) == len(set(keys)) == 4
-    assert all(r["outcome"] == "success" for r in recs)
-    assert all(r["expanded"] > 0 for r in recs if r["method"] == "delta")
-    assert json.loads((out / "experiment.json").read_text())["trial_count"] == 4
+    assert len(keys) == len(set(keys)) == 6
+    assert json.loads((tmp_path / "two" / "experiment.json").read_text())["trial_count"] == 6
+    by_one = {(r["method"], r["trial"]): comparable(r) for r in one.records}
+    by_two = {(r["method"], r["trial"]): comparable(r) for r in two.records}
+    assert by_one == by_two  # in this process or in two workers: the same records
+    assert {r["outcome"] for r in one.records} != {"success"}  # errors were injected
+    assert any(r["expanded"] for r in one.records if r["method"] == "delta")
+
+
+def test_unpicklable_llm_with_workers_is_refused(tmp_path: Path) -> None:
+    def local(spec: TrialSpec, inst: Any) -> Any:
+        return SimulatedLLM(inst)
+
+    with pytest.raises(InputError, match="cannot be sent to worker processes"):
+        run_experiment(methods=["llm-as-planner"], domains=["laundry"], out=tmp_path / "p",
+                       optimal_time_limit=0, llm=local, workers=2)  # fmt: skip
 
 
 @pytest.mark.slow
@@ -238,8 +276,8 @@ def test_full_offline_study_every_domain_and_house(tmp_path: Path) -> None:
     """The whole built-in study at zero error rate: DELTA solves every trial."""
     out = tmp_path / "full"
     res = run_experiment(
-        methods=["delta", "delta-nodp", "llm+p"], trials=1, out=out, time_limit=10.0,
-        optimal_time_limit=10.0,
+        methods=["delta", "delta-nodp", "llm+p"], trials=1, out=out, budget_expansions=50_000,
+        workers=2,
     )  # fmt: skip
     assert not res.crashed
     delta = [r for r in res.records if r["method"] == "delta"]
@@ -258,7 +296,7 @@ def test_reference_scene_by_path_with_a_builtin_task(tmp_path: Path, reference_d
     scene = str(reference_dir / "scenes" / "parole.json")
     res = run_experiment(
         methods=["delta"], domains=["dining", "laundry"], scenes=[scene], out=tmp_path / "ref",
-        optimal_time_limit=0, time_limit=10,
+        optimal_time_limit=0, budget_expansions=20_000,
     )  # fmt: skip
     # parole lacks the laundry items: only dining runs
     (rec,) = res.records
@@ -286,19 +324,38 @@ def test_a_crashing_trial_is_reported_not_recorded(tmp_path: Path) -> None:
     assert again.ran == 1 and len(again.records) == 3
 
 
-def test_optimal_cache_is_reused_and_refreshed_under_a_longer_limit(tmp_path: Path) -> None:
-    from delta.evaluation.runner import _stale
+def test_optimal_cache_is_reused_on_resume_and_tied_to_the_limits(tmp_path: Path) -> None:
+    from delta.evaluation.runner import _fresh
 
-    assert _stale(None, 5.0) and not _stale({"status": "skipped"}, 0)
-    assert _stale({"status": "skipped", "length": None, "time_limit": 0}, 5.0)
-    assert _stale({"status": "timeout", "length": None, "time_limit": 2.0}, 5.0)
-    assert not _stale({"status": "timeout", "length": None, "time_limit": 5.0}, 5.0)
-    assert not _stale({"status": "solved_optimally", "length": 23, "time_limit": 1.0}, 60.0)
+    assert _fresh(
+        {"status": "solved_optimally", "time_limit": None, "budget_expansions": 5}, None, 5
+    )
+    assert not _fresh(
+        {"status": "memory_limit", "time_limit": None, "budget_expansions": 5}, None, 9
+    )
+    assert not _fresh({"status": "error", "time_limit": None, "budget_expansions": 5}, None, 5)
+    assert not _fresh(None, None, 5)
     out = tmp_path / "o"
-    kw: dict[str, Any] = dict(methods=["llm-as-planner"], domains=["laundry"], out=out)
-    run_experiment(optimal_time_limit=0, **kw)
-    assert json.loads((out / "optimal.json").read_text())["laundry/ashgrove"]["status"] == "skipped"
-    res = run_experiment(optimal_time_limit=20, resume=True, **kw)
-    entry = json.loads((out / "optimal.json").read_text())["laundry/ashgrove"]
+    kw: dict[str, Any] = dict(methods=["llm-as-planner"], domains=["laundry"], out=out,
+                              budget_expansions=BUDGET)  # fmt: skip
+    run_experiment(**kw)
+    cached = (out / "optimal.json").read_text()
+    entry = json.loads(cached)["laundry/ashgrove"]
     assert entry["status"] == "solved_optimally" and entry["length"] == len(entry["plan"])
-    assert res.ran == 0  # the trial itself was done already
+    assert entry["budget_expansions"] == BUDGET and entry["time_limit"] is None
+    (out / "results.jsonl").unlink()  # as if killed before the first record
+    res = resume_experiment(out)
+    assert res.ran == 1 and res.records[0]["optimal_length"] == entry["length"]
+    assert (out / "optimal.json").read_text() == cached  # not computed again
+    with pytest.raises(InputError) as info:  # other limits: another study
+        run_experiment(resume=True, **{**kw, "optimal_time_limit": 20})
+    assert info.value.first is not None and info.value.first.path == "optimal_time_limit"
+
+
+def test_skipped_optimum_still_gives_the_simulator_a_bounded_reference_plan(tmp_path: Path) -> None:
+    res = run_experiment(methods=["llm-as-planner"], domains=["laundry"], out=tmp_path / "s",
+                         optimal_time_limit=0, budget_expansions=BUDGET)  # fmt: skip
+    entry = json.loads((tmp_path / "s" / "optimal.json").read_text())["laundry/ashgrove"]
+    assert entry["status"] == "skipped" and entry["length"] is None
+    assert entry["reference_plan"] and res.records[0]["outcome"] == "success"
+    assert res.records[0]["plan_length"] == len(entry["reference_plan"])

@@ -138,3 +138,24 @@ def test_report_takes_the_optimum_from_optimal_json(tmp_path: Path) -> None:
     with (tmp_path / "table3.csv").open() as fh:
         (row,) = list(csv.DictReader(fh))
     assert row["optimal"] == "28" and row["delta:length"] == "30.0"
+
+
+def test_report_json_has_intervals_paired_tests_and_provenance(tmp_path: Path) -> None:
+    recs = [dict(r, executor="local", seed=0, git_commit="abc") for r in RECORDS]
+    recs += [rec("llm+p", "laundry", "a", 1, "parse_error")]
+    (tmp_path / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    rep = write_report(tmp_path, plots=False)
+    assert rep.json is not None and rep.html is None
+    data = json.loads(rep.json.read_text())
+    cell = next(s for s in data["success"] if (s["method"], s["domain"]) == ("delta", "pc"))
+    assert (cell["successes"], cell["trials"]) == (2, 5)
+    assert cell["ci_low"] == pytest.approx(0.1176, abs=1e-4)
+    assert cell["ci_high"] == pytest.approx(0.7693, abs=1e-4)
+    (pair,) = data["paired"]  # delta and llm+p share laundry/a trials 0 and 1
+    assert (pair["a"], pair["b"], pair["pairs"], pair["b_only"]) == ("llm+p", "delta", 2, 2)
+    assert pair["p_value"] == pytest.approx(0.5)
+    assert data["provenance"]["executor"] == {'"local"': 10, "null": 1}
+    text = rep.markdown.read_text()
+    assert "Wilson" in text and "McNemar" in text and "## Provenance" in text
+    with (tmp_path / "paired.csv").open() as fh:
+        assert float(next(csv.DictReader(fh))["p_value"]) == pytest.approx(0.5)

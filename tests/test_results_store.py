@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from delta.errors import InputError
-from delta.evaluation.store import ResultsStore, pending
+from delta.evaluation.store import ResultsStore, ResultsWarning, pending
 
 
 def rec(trial: int, outcome: str = "success", method: str = "delta") -> dict[str, object]:
@@ -43,7 +43,7 @@ def test_resume_drops_torn_line_and_retries_llm_errors(tmp_path: Path) -> None:
     path.write_text(
         json.dumps(rec(0)) + "\n" + json.dumps(rec(1, "llm_error")) + "\n" + '{"method": "del'
     )
-    with ResultsStore(path, resume=True) as store:
+    with pytest.warns(ResultsWarning, match="cut short"), ResultsStore(path, resume=True) as store:
         assert store.done == {("delta", "d", "s", 0)}
         todo = pending([("delta", "d", "s", t) for t in range(3)], store)
         assert todo == [("delta", "d", "s", 1), ("delta", "d", "s", 2)]

@@ -169,8 +169,9 @@ def failure_table(records: Iterable[Record]) -> list[dict[str, Any]]:
 def robustness_table(records: Iterable[Record]) -> tuple[list[float], list[dict[str, Any]]]:
     """``(error_rates, rows)``: success rate per (base method, repair limit) and error rate.
 
-    Each row has ``method``, ``repair`` and ``rates`` (error rate -> success
-    rate, over every trial at that point).  Empty when all records share one
+    Each row has ``method``, ``repair``, ``rates`` (error rate -> success
+    rate, over every trial at that point) and ``counts`` (error rate ->
+    ``(successes, trials)``).  Empty when all records share one
     error rate.
     """
     groups: dict[tuple[str, str], dict[float, list[Record]]] = defaultdict(
@@ -193,6 +194,7 @@ def robustness_table(records: Iterable[Record]) -> tuple[list[float], list[dict[
                 "method": m,
                 "repair": rep,
                 "rates": {e: _rate(v) for e, v in by_rate.items()},
+                "counts": {e: (sum(1 for r in v if _ok(r)), len(v)) for e, v in by_rate.items()},
                 "trials": sum(len(v) for v in by_rate.values()),
             }
         )

@@ -9,60 +9,80 @@
         domains=["laundry", "cleaning"],
         trials=3,
         model="simulated",
+        budget_expansions=20_000,
+        workers=2,
         out="runs/study",
     )
     result.records[0]["outcome"], result.out / "results.jsonl"
 
+Before the first trial runs, the study's plan (its settings and every
+trial) is written to ``OUT/experiment.json`` (:mod:`delta.evaluation.study`).
 Every trial runs a :class:`~delta.pipeline.Pipeline` (DELTA, DELTA without
 decomposition, or a baseline of :data:`delta.baselines.BASELINES`) with
-``run_dir=OUT/runs/<method>/<domain>/<scene>/<trial>/`` and its record is
-appended to ``OUT/results.jsonl`` (a :class:`~delta.evaluation.store.ResultsStore`)
-the moment it ends.  ``resume=True`` skips the finished trials and runs again
-those that failed for LLM-service reasons.
+``run_dir=OUT/runs/<method>/<domain>/<scene>/<trial>/`` on an executor
+(:mod:`delta.evaluation.executors`: local worker processes or Ray tasks),
+and its record is appended to ``OUT/results.jsonl`` (a
+:class:`~delta.evaluation.store.ResultsStore`) the moment it arrives.
+``resume=True`` runs exactly the planned trials that are not recorded yet
+(and again those that failed for LLM-service reasons); resuming with other
+settings is refused.
 
-The optimal (undecomposed) plan length of each domain x scene pair is
-computed once with the native planner under a time limit and cached in
-``OUT/optimal.json`` (``None`` when the planner times out).
+``budget_expansions=N`` bounds every planner call by ``N`` expanded nodes
+instead of seconds: with it (and no explicit ``time_limit``) no wall-clock
+limit applies to the planner, and a trial's record depends only on the seed
+and the settings (apart from the timing fields, :data:`TIMING_FIELDS`).
 
-Trials run on any :class:`concurrent.futures.Executor` (``executor=``); by
-default a thread pool of ``workers`` threads, and with more than one worker
-the planner calls go to a shared process pool (:class:`ProcessPlanner`) so
-that CPU-bound search does not serialise on the GIL.
+The optimal (undecomposed) plan of each domain x scene pair is computed once
+under the same limits and cached in ``OUT/optimal.json`` (``length: null``
+when the planner gave up).
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing
-import os
+import pickle
 import sys
 import threading
 import time
-import traceback
 from collections.abc import Iterable, Mapping, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
-from concurrent.futures import wait as wait_futures
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Literal
 
 from delta.errors import DeltaError, Diagnostic, InputError, LLMServiceError
+from delta.evaluation._hold import hold
+from delta.evaluation.progress import Progress
 from delta.evaluation.store import ResultsStore, trial_key
+from delta.evaluation.study import (
+    DEFAULT_TIME_LIMIT,
+    PLAN_FILE,
+    Plan,
+    StudySettings,
+    differences,
+    new_session,
+    read_plan,
+    source_path,
+    write_json_atomic,
+    write_plan,
+)
 from delta.outcomes import Outcome
 
 __all__ = [
     "DELTA_METHODS",
     "METHODS",
+    "TIMING_FIELDS",
     "EvalConfig",
     "ExperimentResult",
-    "ProcessPlanner",
     "TrialSpec",
     "build_pipeline",
+    "comparable",
     "compute_optimal",
     "load_instance",
     "method_label",
     "plan_trials",
+    "resume_experiment",
     "run_experiment",
+    "run_study",
     "run_trial",
 ]
 
@@ -80,6 +100,27 @@ METHODS: tuple[str, ...] = (
 SIMULATED = "simulated"
 #: LLM-GenPlan's program time limit (seconds) when the planner's limit is larger.
 GENPLAN_TIME_LIMIT = 10.0
+
+#: The fields of a record that measure time (top level, and per stage under ``stages``).
+TIMING_FIELDS: tuple[str, ...] = ("seconds", "planning_time", "latency_s")
+
+
+def comparable(record: Mapping[str, Any]) -> dict[str, Any]:
+    """A record without its timing fields (and without ``executor``), for comparing runs.
+
+    Two runs of the same seeded study with an expansion budget give equal
+    ``comparable`` records, whatever the machine's load and the executor.
+    """
+    out = {k: v for k, v in record.items() if k not in TIMING_FIELDS and k != "executor"}
+    stages = record.get("stages")
+    if isinstance(stages, Mapping):
+        out["stages"] = {
+            name: {k: v for k, v in s.items() if k not in TIMING_FIELDS}
+            if isinstance(s, Mapping)
+            else s
+            for name, s in stages.items()
+        }
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -125,7 +166,10 @@ class EvalConfig:
     """A litellm model string, or ``"simulated"`` for :class:`~delta.evaluation.SimulatedLLM`."""
     seed: int = 0
     time_limit: float | None = 60.0
-    """The planner's limit per (sub-)problem, seconds; also LLM-GenPlan's program limit."""
+    """The planner's wall-clock limit per (sub-)problem, seconds (``None``: none); also
+    LLM-GenPlan's program limit (at most :data:`GENPLAN_TIME_LIMIT`)."""
+    budget_expansions: int | None = None
+    """The expansion budget of every planner call (``None``: none)."""
     failure_kinds: tuple[str, ...] | None = None
     """The simulator's failure kinds (``None``: all)."""
     service_error_rate: float = 0.0
@@ -136,6 +180,10 @@ class EvalConfig:
     """Provider options for every call (``temperature``, ...)."""
     optimal: Mapping[str, Any] = field(default_factory=dict)
     """The cached optimal results, by ``domain/scene`` (filled by :func:`run_experiment`)."""
+    executor: str = "local"
+    """The executor the trials run on (``"local"`` or ``"ray"``), for the records."""
+    git_commit: str = "unknown"
+    """The commit of the process that planned the run, for the records."""
 
 
 @dataclass
@@ -153,6 +201,8 @@ class ExperimentResult:
     """Trials already recorded and skipped."""
     crashed: list[tuple[TrialSpec, str]] = field(default_factory=list)
     """Trials that raised an unexpected exception (not recorded; resume runs them again)."""
+    settings: StudySettings | None = None
+    """The study's settings (as planned)."""
 
 
 def method_label(method: str, error_rate: float, repair: int | None, sweep: bool) -> str:
@@ -161,91 +211,6 @@ def method_label(method: str, error_rate: float, repair: int | None, sweep: bool
         return method
     rep = "default" if repair is None else str(repair)
     return f"{method}@err{error_rate:g}-rep{rep}"
-
-
-# ---------------------------------------------------------------------------
-# Planning in worker processes
-
-_POOL_LOCK = threading.Lock()
-_POOLS: dict[int, ProcessPoolExecutor] = {}
-
-
-def _shared_pool(workers: int) -> ProcessPoolExecutor:
-    with _POOL_LOCK:
-        pool = _POOLS.get(workers)
-        if pool is None:
-            ctx = multiprocessing.get_context("spawn")
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-            _POOLS[workers] = pool
-        return pool
-
-
-def _shutdown_pools() -> None:
-    with _POOL_LOCK:
-        pools = list(_POOLS.values())
-        _POOLS.clear()
-    for pool in pools:
-        pool.shutdown(wait=False, cancel_futures=True)
-
-
-def _solve_in_process(
-    planner: Any, domain: Any, problem: Any, time_limit: float | None, memory: float | None
-) -> Any:
-    return planner.solve(domain, problem, time_limit=time_limit, memory_limit_mb=memory)
-
-
-class ProcessPlanner:
-    """A :class:`~delta.planning.Planner` that runs another planner in a shared process pool.
-
-    ``planner`` (default :class:`~delta.planning.NativePlanner`) must be
-    picklable, as are the domain and problem.  The pool (``workers``
-    processes, ``spawn`` start method) is shared by every
-    :class:`ProcessPlanner` with the same ``workers``.  A pickled
-    :class:`ProcessPlanner` (sent to another process) solves in that process.
-    """
-
-    def __init__(self, planner: Any = None, *, workers: int = 2) -> None:
-        from delta.planning import NativePlanner
-
-        self.planner = planner if planner is not None else NativePlanner()
-        self.workers = workers
-        self._local = False
-
-    @property
-    def name(self) -> str:
-        """The inner planner's name."""
-        return str(self.planner.name)
-
-    def __getstate__(self) -> dict[str, Any]:
-        return {"planner": self.planner, "workers": self.workers, "_local": True}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-
-    def solve(
-        self,
-        domain: Any,
-        problem: Any,
-        *,
-        time_limit: float | None = None,
-        memory_limit_mb: float | None = None,
-    ) -> Any:
-        """Solve in a worker process (in this process after unpickling, or if the pool broke)."""
-        if self._local:
-            return self.planner.solve(
-                domain, problem, time_limit=time_limit, memory_limit_mb=memory_limit_mb
-            )
-        from concurrent.futures.process import BrokenProcessPool
-
-        try:
-            future = _shared_pool(self.workers).submit(
-                _solve_in_process, self.planner, domain, problem, time_limit, memory_limit_mb
-            )
-            return future.result()
-        except (BrokenProcessPool, RuntimeError):
-            return self.planner.solve(
-                domain, problem, time_limit=time_limit, memory_limit_mb=memory_limit_mb
-            )
 
 
 # ---------------------------------------------------------------------------
@@ -411,8 +376,8 @@ def plan_trials(
                                 domain=task,
                                 scene=scene,
                                 trial=t,
-                                scene_source=ssrc,
-                                task_source=tsrc,
+                                scene_source=source_path(ssrc),
+                                task_source=source_path(tsrc),
                                 error_rate=rate,
                                 repair_attempts=rep,
                                 run_dir=str(run_dir),
@@ -422,8 +387,48 @@ def plan_trials(
     return specs[:limit] if limit is not None else specs
 
 
+def _plan_entry(spec: TrialSpec, base: Path) -> dict[str, Any]:
+    """A trial of the experiment file (its run folder relative to the run's folder)."""
+    entry = asdict(spec)
+    run_dir = Path(spec.run_dir)
+    entry["run_dir"] = (
+        str(run_dir.relative_to(base)) if run_dir.is_relative_to(base) else spec.run_dir
+    )
+    return entry
+
+
+def _spec_of(entry: Mapping[str, Any], base: Path, where: str) -> TrialSpec:
+    """The trial of an experiment-file entry (its run folder under ``base``)."""
+    try:
+        values = {f: entry[f] for f in TrialSpec.__dataclass_fields__}
+        values["trial"] = int(values["trial"])
+        values["error_rate"] = float(values["error_rate"])
+        spec = TrialSpec(**values)
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(
+            diagnostics=[
+                Diagnostic(
+                    f"a planned trial is malformed ({type(e).__name__}: {e})",
+                    file=where,
+                    path="plan",
+                    text=json.dumps(entry, sort_keys=True)[:200],
+                    expected="the fields of a TrialSpec",
+                )
+            ]
+        ) from None
+    run_dir = Path(spec.run_dir)
+    return replace(spec, run_dir=str(run_dir if run_dir.is_absolute() else base / run_dir))
+
+
 # ---------------------------------------------------------------------------
 # Optimal plan lengths
+
+
+def native_planner(budget_expansions: int | None) -> Any:
+    """The native planner (A* + LM-cut), bounded by ``budget_expansions`` expanded nodes."""
+    from delta.planning import NativePlanner
+
+    return NativePlanner(node_limit=budget_expansions)
 
 
 def compute_optimal(
@@ -432,40 +437,49 @@ def compute_optimal(
     time_limit: float | None,
     planner: Any = None,
     data: str = "",
+    budget_expansions: int | None = None,
 ) -> dict[str, Any]:
     """The optimal undecomposed plan of ``task`` on the scene (its pruned problem).
 
     Returns ``{"length", "status", "expanded", "seconds", "plan", "time_limit",
-    "reference_plan"}``; ``length`` and ``plan`` are ``None`` unless the
-    planner proved a plan optimal within ``time_limit``; ``reference_plan``
-    (the plan of the reference sub-goal chain, computed when there is no
-    optimal plan) is what the simulated LLM answers plan prompts with then.
+    "budget_expansions", "reference_plan"}``; ``length`` and ``plan`` are
+    ``None`` unless the planner proved a plan optimal within ``time_limit``
+    seconds and ``budget_expansions`` expanded nodes; ``time_limit=0`` skips
+    the search (status ``skipped``).  ``reference_plan`` (the plan of the
+    reference sub-goal chain, under the same limits, computed when there is
+    no optimal plan) is what the simulated LLM answers plan prompts with
+    then.
     """
-    from delta.planning import NativePlanner
-
     inst = load_instance(task, scene_source, data)
     t0 = time.perf_counter()
-    if time_limit is not None and time_limit <= 0:
-        return {"length": None, "status": "skipped", "expanded": None, "seconds": 0.0,
-                "plan": None, "time_limit": time_limit}  # fmt: skip
-    res = (planner or NativePlanner()).solve(inst.domain, inst.problem(), time_limit=time_limit)
-    plan = res.plan if res.status.value == "solved_optimally" else None
+    solver = planner if planner is not None else native_planner(budget_expansions)
+    skipped = time_limit is not None and time_limit <= 0
+    plan = None
+    status, expanded = "skipped", None
+    if not skipped:
+        res = solver.solve(inst.domain, inst.problem(), time_limit=time_limit)
+        status, expanded = res.status.value, res.expanded
+        plan = res.plan if status == "solved_optimally" else None
     reference: list[str] | None = None
     if plan is None:
         from delta.evaluation.simulated import reference_plan
 
+        ref_limit = time_limit
+        if skipped:  # the search was skipped, not the reference chain: bound it all the same
+            ref_limit = None if budget_expansions is not None else DEFAULT_TIME_LIMIT
         try:
-            reference = list(reference_plan(inst, time_limit=time_limit))
+            reference = list(reference_plan(inst, time_limit=ref_limit, planner=solver))
         except DeltaError:
             reference = None
     return {
         "reference_plan": reference,
         "length": len(plan) if plan is not None else None,
-        "status": res.status.value,
-        "expanded": res.expanded,
+        "status": status,
+        "expanded": expanded,
         "seconds": time.perf_counter() - t0,
         "plan": list(plan.to_strings()) if plan is not None else None,
         "time_limit": time_limit,
+        "budget_expansions": budget_expansions,
     }
 
 
@@ -474,15 +488,14 @@ def _read_optimal(path: Path) -> dict[str, Any]:
         return {}
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError:
-        return {}  # a cache: recompute rather than fail
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        import warnings
+
+        warnings.warn(
+            f"{path}: unreadable cache of optimal plans; computing them again", stacklevel=2
+        )
+        return {}
     return data if isinstance(data, dict) else {}
-
-
-def _write_json_atomic(path: Path, data: Any) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True), encoding="utf-8")
-    os.replace(tmp, path)
 
 
 # ---------------------------------------------------------------------------
@@ -640,6 +653,18 @@ def _artifact_paths(run_dir: Path, base: Path | None) -> dict[str, str]:
     return out
 
 
+def _model_parameters(spec: TrialSpec, config: EvalConfig) -> dict[str, Any]:
+    """The model's parameters for the records: provider options, and the simulator's own."""
+    params: dict[str, Any] = dict(config.llm_options)
+    if config.model == SIMULATED:
+        params.update(
+            error_rate=spec.error_rate,
+            failure_kinds=list(config.failure_kinds) if config.failure_kinds is not None else None,
+            service_error_rate=config.service_error_rate,
+        )
+    return params
+
+
 def run_trial(
     spec: TrialSpec,
     config: EvalConfig,
@@ -652,15 +677,20 @@ def run_trial(
 
     ``llm`` overrides the configured model: a backend, a
     :class:`~delta.evaluation.SimulatedLLM` (bound to the trial's task), or
-    a factory ``(spec, instance) -> backend``.  A plan of a DELTA variant is
-    also validated against the ground truth (the problem of the whole
-    scene); an invalid one makes the outcome ``invalid_plan``.
+    a factory ``(spec, instance) -> backend``.  ``planner`` overrides the
+    native planner (bounded by ``config.budget_expansions``).  A plan of a
+    DELTA variant is also validated against the ground truth (the problem
+    of the whole scene); an invalid one makes the outcome ``invalid_plan``.
+    Every record carries its provenance (:data:`~delta.evaluation.provenance.PROVENANCE_KEYS`).
     """
     from delta.baselines import final_plan
+    from delta.evaluation.provenance import provenance
     from delta.planning.validate import validate
 
     t0 = time.perf_counter()
     inst = load_instance(spec.task_source, spec.scene_source, spec.data)
+    if planner is None and config.budget_expansions is not None:
+        planner = native_planner(config.budget_expansions)
     record: dict[str, Any] = {
         "method": spec.method,
         "base_method": spec.base_method,
@@ -668,17 +698,35 @@ def run_trial(
         "scene": spec.scene,
         "trial": spec.trial,
         "model": config.model,
+        "model_parameters": _model_parameters(spec, config),
         "seed": config.seed,
         "error_rate": spec.error_rate,
         "repair_limit": spec.repair_attempts,
         "time_limit": config.time_limit,
+        "budget_expansions": config.budget_expansions,
+        "executor": config.executor,
     }
     opt = config.optimal.get(f"{spec.domain}/{spec.scene}") or {}
     record["optimal_length"] = opt.get("length")
     run_dir = Path(spec.run_dir) if spec.run_dir else None
     base_dir = Path(base) if base is not None else None
+
+    def finish(rec: dict[str, Any]) -> dict[str, Any]:
+        here = provenance(git=False)
+        rec.update(
+            delta_version=here["delta_version"],
+            git_commit=config.git_commit,
+            python=here["python"],
+            platform=here["platform"],
+            compiled_planner=here["compiled_planner"],
+        )
+        return rec
+
     try:
         backend = _backend(spec, config, inst, llm)
+        defaults = getattr(backend, "defaults", None)  # a backend's own request parameters
+        if isinstance(defaults, Mapping):
+            record["model_parameters"].update({str(k): v for k, v in defaults.items()})
         options = dict(config.method_options.get(spec.base_method, {}))
         pipe = build_pipeline(
             spec.base_method,
@@ -707,7 +755,7 @@ def run_trial(
             error=str(e),
             seconds=time.perf_counter() - t0,
         )
-        return record
+        return finish(record)
     outcome = result.outcome
     error = result.error
     failed = result.failed_stage
@@ -752,42 +800,7 @@ def run_trial(
     if injected is not None:
         record["injected"] = list(injected)
     del validation
-    return record
-
-
-# ---------------------------------------------------------------------------
-# Progress
-
-
-class _Progress:
-    """A one-line progress display on a stream (``\\r`` on a terminal, lines otherwise)."""
-
-    def __init__(self, total: int, stream: IO[str] | None) -> None:
-        self.total = total
-        self.stream = stream
-        self.done = 0
-        self.success = 0
-        self.cost = 0.0
-        self.t0 = time.perf_counter()
-        self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
-
-    def update(self, record: Mapping[str, Any] | None) -> None:
-        self.done += 1
-        if record is not None:
-            self.success += 1 if record.get("outcome") == Outcome.SUCCESS.value else 0
-            self.cost += float(record.get("cost") or 0.0)
-        if self.stream is None:
-            return
-        rate = 100.0 * self.success / self.done if self.done else 0.0
-        line = (
-            f"[{self.done}/{self.total}] success {self.success}/{self.done} ({rate:.0f}%) "
-            f"cost ${self.cost:.4f} elapsed {time.perf_counter() - self.t0:.0f}s"
-        )
-        if self.tty:
-            self.stream.write("\r" + line + ("\n" if self.done == self.total else ""))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
+    return finish(record)
 
 
 # ---------------------------------------------------------------------------
@@ -802,6 +815,59 @@ def _as_list(value: Any, default: Sequence[Any]) -> list[Any]:
     return list(value)
 
 
+def _tuple_or_none(values: Sequence[str] | None) -> tuple[str, ...] | None:
+    return tuple(values) if values is not None else None
+
+
+def study_settings(
+    *,
+    methods: Sequence[str] = ("delta",),
+    domains: Sequence[str] | None = None,
+    scenes: Sequence[str] | None = None,
+    trials: int = 1,
+    model: str = SIMULATED,
+    limit: int | None = None,
+    error_rate: float | Sequence[float] = 0.0,
+    seed: int = 0,
+    repair_attempts: int | Sequence[int | None] | None = None,
+    time_limit: float | Literal["auto"] | None = "auto",
+    optimal_time_limit: float | None = None,
+    budget_expansions: int | None = None,
+    failure_kinds: Sequence[str] | None = None,
+    service_error_rate: float = 0.0,
+    method_options: Mapping[str, Mapping[str, Any]] | None = None,
+    llm_options: Mapping[str, Any] | None = None,
+    data: str | Path | None = None,
+    executor: str = "local",
+) -> StudySettings:
+    """The validated :class:`~delta.evaluation.study.StudySettings` of :func:`run_experiment`'s
+    arguments (``time_limit="auto"``: 60 s without an expansion budget, none with one)."""
+    if time_limit == "auto":
+        time_limit = None if budget_expansions is not None else DEFAULT_TIME_LIMIT
+    rates = _as_list(error_rate, (0.0,))
+    settings = StudySettings(
+        methods=tuple(_as_list(methods, ("delta",))),
+        domains=tuple(source_path(str(d)) for d in domains) if domains is not None else None,
+        scenes=tuple(source_path(str(s)) for s in scenes) if scenes is not None else None,
+        data=str(Path(data).resolve()) if data else None,
+        trials=trials,
+        model=model,
+        seed=seed,
+        error_rates=tuple(float(r) if isinstance(r, int | float) else r for r in rates),
+        repair_attempts=tuple(_as_list(repair_attempts, (None,))),
+        time_limit=float(time_limit) if isinstance(time_limit, int) else time_limit,
+        optimal_time_limit=optimal_time_limit,
+        budget_expansions=budget_expansions,
+        failure_kinds=_tuple_or_none(failure_kinds),
+        service_error_rate=service_error_rate,
+        limit=limit,
+        method_options={k: dict(v) for k, v in (method_options or {}).items()},
+        llm_options=dict(llm_options or {}),
+        executor=executor,
+    )
+    return settings.validate()
+
+
 def run_experiment(
     *,
     methods: Sequence[str] = ("delta",),
@@ -814,12 +880,14 @@ def run_experiment(
     limit: int | None = None,
     dry_run: bool = False,
     workers: int = 1,
-    executor: Executor | None = None,
+    executor: str = "local",
+    ray_address: str | None = None,
     error_rate: float | Sequence[float] = 0.0,
     seed: int = 0,
     repair_attempts: int | Sequence[int | None] | None = None,
-    time_limit: float | None = 60.0,
+    time_limit: float | Literal["auto"] | None = "auto",
     optimal_time_limit: float | None = None,
+    budget_expansions: int | None = None,
     failure_kinds: Sequence[str] | None = None,
     service_error_rate: float = 0.0,
     method_options: Mapping[str, Mapping[str, Any]] | None = None,
@@ -839,6 +907,12 @@ def run_experiment(
     ``service_error_rate`` configure the simulator); ``llm`` overrides it
     with a backend or a factory ``(spec, instance) -> backend``.
 
+    Limits: ``budget_expansions`` bounds every planner call by expanded
+    nodes; ``time_limit`` (seconds per planner call; ``"auto"``: 60 s
+    without a budget, none with one) by the clock.  ``optimal_time_limit``
+    bounds the optimal plan of each pair (default ``time_limit``; 0 skips
+    it; the budget applies there too).
+
     A list of error rates and/or of ``repair_attempts`` values makes a
     robustness sweep: every combination runs, and the method labels in the
     records carry the point (``delta@err0.3-rep2``).
@@ -848,141 +922,340 @@ def run_experiment(
     graph (``domains`` and ``scenes`` select among them), each planned and
     judged against the authors' domain and problem.
 
-    Records go to ``out/results.jsonl``; ``resume`` continues an earlier run
-    in ``out``.  ``executor`` runs the trials (default: a thread pool of
-    ``workers``); ``progress`` is a stream for the progress line (``True``:
-    standard error).  Returns an :class:`ExperimentResult`.
+    Records go to ``out/results.jsonl``; the plan to ``out/experiment.json``
+    first.  ``resume`` continues the planned study in ``out`` (the settings
+    must be the planned ones; :func:`resume_experiment` takes them from the
+    plan).  ``executor`` is ``"local"`` (``workers`` processes) or
+    ``"ray"`` (a local Ray cluster of ``workers`` CPUs, or the cluster at
+    ``ray_address``).  ``progress`` is a stream for the progress display
+    (``True``: standard error).  Returns an :class:`ExperimentResult`.
+    Bad arguments raise :class:`~delta.errors.InputError` naming them.
     """
-    rates = [float(r) for r in _as_list(error_rate, (0.0,))]
-    repairs = _as_list(repair_attempts, (None,))
-    base = Path(out) if out is not None else None
-    specs = plan_trials(
+    settings = study_settings(
         methods=methods,
         domains=domains,
         scenes=scenes,
         trials=trials,
-        error_rates=rates,
-        repair_attempts=repairs,
-        out=base if base is not None else Path("."),
+        model=model,
         limit=limit,
+        error_rate=error_rate,
+        seed=seed,
+        repair_attempts=repair_attempts,
+        time_limit=time_limit,
+        optimal_time_limit=optimal_time_limit,
+        budget_expansions=budget_expansions,
+        failure_kinds=failure_kinds,
+        service_error_rate=service_error_rate,
+        method_options=method_options,
+        llm_options=llm_options,
         data=data,
+        executor=executor,
     )
+    return run_study(
+        settings,
+        out=out,
+        resume=resume,
+        dry_run=dry_run,
+        workers=workers,
+        ray_address=ray_address,
+        llm=llm,
+        planner=planner,
+        progress=progress,
+    )
+
+
+def resume_experiment(
+    out: str | Path,
+    *,
+    workers: int = 1,
+    ray_address: str | None = None,
+    llm: Any = None,
+    planner: Any = None,
+    progress: IO[str] | bool | None = None,
+) -> ExperimentResult:
+    """Run the planned trials of the study in ``out`` that are not recorded yet."""
+    plan = read_plan(Path(out) / PLAN_FILE)
+    return run_study(
+        plan.settings,
+        out=out,
+        resume=True,
+        workers=workers,
+        ray_address=ray_address,
+        llm=llm,
+        planner=planner,
+        progress=progress,
+    )
+
+
+def _specs(settings: StudySettings, base: Path) -> list[TrialSpec]:
+    return plan_trials(
+        methods=settings.methods,
+        domains=settings.domains,
+        scenes=settings.scenes,
+        trials=settings.trials,
+        error_rates=settings.error_rates,
+        repair_attempts=settings.repair_attempts,
+        out=base,
+        limit=settings.limit,
+        data=settings.data,
+    )
+
+
+def _refuse_other_settings(planned: StudySettings, settings: StudySettings, where: Path) -> None:
+    diffs = differences(planned, settings.to_json())
+    if not diffs:
+        return
+    raise InputError(
+        diagnostics=[
+            Diagnostic(
+                f"resuming with other settings than planned: {name} is {given!r}, "
+                f"planned {stored!r}",
+                file=str(where),
+                path=name,
+                text=json.dumps(given, default=str),
+                expected=f"{json.dumps(stored, default=str)} (the planned value), or a new "
+                "output folder for a new study",
+            )
+            for name, given, stored in diffs
+        ]
+    )
+
+
+def _check_picklable(llm: Any, planner: Any) -> None:
+    for name, value in (("llm", llm), ("planner", planner)):
+        if value is None:
+            continue
+        try:
+            pickle.dumps(value)
+        except Exception as e:  # pickling can raise nearly anything
+            raise InputError(
+                diagnostics=[
+                    Diagnostic(
+                        f"{name}= cannot be sent to worker processes ({type(e).__name__}: {e})",
+                        path=name,
+                        expected="a picklable object (a module-level class or function), or "
+                        "workers=1 with the local executor",
+                    )
+                ]
+            ) from None
+
+
+def run_study(
+    settings: StudySettings,
+    *,
+    out: str | Path | None,
+    resume: bool = False,
+    dry_run: bool = False,
+    workers: int = 1,
+    ray_address: str | None = None,
+    llm: Any = None,
+    planner: Any = None,
+    progress: IO[str] | bool | None = None,
+) -> ExperimentResult:
+    """Run the study of ``settings`` (see :func:`run_experiment`, which builds them)."""
+    from delta.evaluation.executors import make_executor
+
+    settings.validate()
+    if workers < 1:
+        raise InputError(
+            diagnostics=[Diagnostic(f"workers must be >= 1, not {workers}", path="workers")]
+        )
+    base = Path(out) if out is not None else None
     if dry_run:
-        return ExperimentResult(out=base, trials=specs)
+        return ExperimentResult(
+            out=base, trials=_specs(settings, base or Path(".")), settings=settings
+        )
     if base is None:
         raise InputError(diagnostics=[Diagnostic("an output folder is needed", expected="out=DIR")])
-    base.mkdir(parents=True, exist_ok=True)
-    stream: IO[str] | None = sys.stderr if progress is True else (progress or None)
-    own_pool = executor is None
-    pool: Executor = executor or ThreadPoolExecutor(max_workers=max(1, workers))
-    plan_with = planner
-    if plan_with is None and own_pool and workers > 1:
-        plan_with = ProcessPlanner(workers=workers)
-    store = ResultsStore(base / "results.jsonl", resume=resume)
-    result = ExperimentResult(out=base, trials=specs)
-    try:
-        optimal = _optimal_table(specs, base, pool, time_limit, optimal_time_limit, plan_with)
-        config = EvalConfig(
-            model=model,
-            seed=seed,
-            time_limit=time_limit,
-            failure_kinds=tuple(failure_kinds) if failure_kinds is not None else None,
-            service_error_rate=service_error_rate,
-            method_options={k: dict(v) for k, v in (method_options or {}).items()},
-            llm_options=dict(llm_options or {}),
-            optimal=optimal,
+    if planner is not None and settings.budget_expansions is not None:
+        raise InputError(
+            diagnostics=[
+                Diagnostic(
+                    "budget_expansions bounds the native planner; with planner= give that "
+                    "planner its own bound",
+                    path="budget_expansions",
+                )
+            ]
         )
-        todo = [s for s in specs if s.key not in store]
-        result.skipped = len(specs) - len(todo)
-        bar = _Progress(len(todo), stream)
-        futures: dict[Future[dict[str, Any]], TrialSpec] = {
-            pool.submit(run_trial, s, config, llm=llm, planner=plan_with, base=base): s
-            for s in todo
-        }
-        pending = set(futures)
-        while pending:
-            finished, pending = wait_futures(pending, return_when="FIRST_COMPLETED")
-            for fut in finished:
-                spec = futures[fut]
-                try:
-                    rec = fut.result()
-                except Exception as e:  # a bug or bad input in one trial: not recorded
-                    detail = "".join(traceback.format_exception_only(type(e), e)).strip()
-                    result.crashed.append((spec, detail))
-                    bar.update(None)
-                    continue
-                if trial_key(rec) != spec.key:
-                    result.crashed.append((spec, f"record key {trial_key(rec)} != {spec.key}"))
-                    bar.update(None)
-                    continue
-                store.append(rec)
-                result.ran += 1
-                bar.update(rec)
+    pool = make_executor(settings.executor, workers, ray_address)
+    pool.prestart()  # local workers start (and import delta) while the study is planned
+    try:
+        return _run_planned(settings, base, pool, resume, workers, ray_address, llm, planner,
+                            progress)  # fmt: skip
+    finally:
+        pool.close()
+
+
+def _run_planned(
+    settings: StudySettings,
+    base: Path,
+    pool: Any,
+    resume: bool,
+    workers: int,
+    ray_address: str | None,
+    llm: Any,
+    planner: Any,
+    progress: IO[str] | bool | None,
+) -> ExperimentResult:
+    from delta.evaluation.provenance import provenance
+
+    plan_path = base / PLAN_FILE
+    results_path = base / "results.jsonl"
+    if resume:
+        plan = read_plan(plan_path)
+        _refuse_other_settings(plan.settings, settings, plan_path)
+        specs = [_spec_of(entry, base, str(plan_path)) for entry in plan.trials]
+    else:
+        if plan_path.exists() or (results_path.exists() and results_path.stat().st_size):
+            raise InputError(
+                diagnostics=[
+                    Diagnostic(
+                        "this folder holds a study already; resume it (--resume) or choose "
+                        "another output folder",
+                        file=str(plan_path if plan_path.exists() else results_path),
+                    )
+                ]
+            )
+        specs = _specs(settings, base)
+        base.mkdir(parents=True, exist_ok=True)
+        here = provenance()
+        here.update(
+            executor=settings.executor,
+            model=settings.model,
+            model_parameters=dict(settings.llm_options),
+            seed=settings.seed,
+        )
+        plan = Plan(
+            settings=settings,
+            trials=[_plan_entry(s, base) for s in specs],
+            provenance=here,
+            created=time.time(),
+        )
+    plan.sessions.append(new_session(settings.executor, workers, ray_address))
+    write_plan(plan_path, plan)
+    hold("planned", base)
+
+    stream: IO[str] | None = sys.stderr if progress is True else (progress or None)
+    store = ResultsStore(results_path, resume=True)
+    planned = {s.key for s in specs}
+    strangers = [k for k in store.done if k not in planned]
+    if strangers:
+        store.close()
+        raise InputError(
+            diagnostics=[
+                Diagnostic(
+                    f"{len(strangers)} record(s) are of trials the plan does not have, "
+                    f"e.g. {'/'.join(map(str, strangers[0]))}",
+                    file=str(results_path),
+                    expected=f"the trials planned in {plan_path}",
+                )
+            ]
+        )
+    result = ExperimentResult(out=base, trials=specs, settings=settings)
+    commit = str(plan.provenance.get("git_commit") or "unknown")
+    try:
+        with pool:
+            if not pool.in_process:
+                _check_picklable(llm, planner)
+            optimal = _optimal_table(specs, base, pool, settings, planner, stream)
+            config = EvalConfig(
+                model=settings.model,
+                seed=settings.seed,
+                time_limit=settings.time_limit,
+                budget_expansions=settings.budget_expansions,
+                failure_kinds=settings.failure_kinds,
+                service_error_rate=settings.service_error_rate,
+                method_options={k: dict(v) for k, v in settings.method_options.items()},
+                llm_options=dict(settings.llm_options),
+                optimal=optimal,
+                executor=settings.executor,
+                git_commit=commit,
+            )
+            todo = [s for s in specs if s.key not in store]
+            result.skipped = len(specs) - len(todo)
+            if not pool.in_process:
+                # the pairs whose optimal plan took longest first: fewer idle workers at the end
+                todo.sort(key=lambda s: -_pair_seconds(optimal, s))
+            calls = [(run_trial, (s, config), {"llm": llm, "planner": planner, "base": base})
+                     for s in todo]  # fmt: skip
+            with Progress("trials", len(todo), stream, done=result.skipped) as bar:
+                for i, status, value in pool.map(_run_call, calls):
+                    spec = todo[i]
+                    if status != "ok":
+                        result.crashed.append((spec, str(value)))
+                        bar.update(crashed=True)
+                        continue
+                    rec = value
+                    if trial_key(rec) != spec.key:
+                        result.crashed.append((spec, f"record key {trial_key(rec)} != {spec.key}"))
+                        bar.update(crashed=True)
+                        continue
+                    store.append(rec)
+                    result.ran += 1
+                    bar.update(failed=rec.get("outcome") != Outcome.SUCCESS.value)
+                    hold(f"record:{result.ran}", base)
     finally:
         store.close()
-        if own_pool:
-            pool.shutdown(wait=True, cancel_futures=True)
-            _shutdown_pools()
-    result.records = ResultsStore.load(base / "results.jsonl") if result.ran or len(store) else []
-    _write_json_atomic(
-        base / "experiment.json",
-        {
-            "methods": list(methods),
-            "domains": list(domains or []),
-            "scenes": list(scenes or []),
-            "trials": trials,
-            "model": model,
-            "error_rates": rates,
-            "repair_attempts": repairs,
-            "seed": seed,
-            "time_limit": time_limit,
-            "trial_count": len(specs),
-            "data": str(data) if data else None,
-        },
-    )
+    result.records = ResultsStore.load(results_path) if results_path.exists() else []
+    plan.sessions[-1].update(finished=time.time(), ran=result.ran, crashed=len(result.crashed))
+    write_plan(plan_path, plan)
     return result
 
 
-def _stale(entry: Any, limit: float | None) -> bool:
-    """True if a cached optimum must be computed (again) under ``limit``."""
-    if not isinstance(entry, dict):
-        return True
-    if limit is not None and limit <= 0:
-        return False
-    if entry.get("status") == "skipped":
-        return True
-    cached = entry.get("time_limit")
-    if entry.get("length") is None and cached is not None:
-        return limit is None or float(cached) < limit
-    return False
+def _pair_seconds(optimal: Mapping[str, Any], spec: TrialSpec) -> float:
+    """How long the optimal plan of the trial's pair took (a guess of the trial's cost)."""
+    entry = optimal.get(f"{spec.domain}/{spec.scene}")
+    seconds = entry.get("seconds") if isinstance(entry, Mapping) else None
+    return float(seconds) if isinstance(seconds, int | float) else 0.0
+
+
+def _run_call(fn: Any, args: tuple[Any, ...], kwargs: Mapping[str, Any]) -> Any:
+    """``fn(*args, **kwargs)`` (the executors call module-level functions with positionals)."""
+    return fn(*args, **kwargs)
+
+
+def _fresh(entry: Any, limit: float | None, budget: int | None) -> bool:
+    """True if a cached optimum was computed under these very limits."""
+    return (
+        isinstance(entry, dict)
+        and entry.get("status") != "error"
+        and entry.get("time_limit") == limit
+        and entry.get("budget_expansions") == budget
+    )
 
 
 def _optimal_table(
     specs: Sequence[TrialSpec],
     base: Path,
-    pool: Executor,
-    time_limit: float | None,
-    optimal_time_limit: float | None,
+    pool: Any,
+    settings: StudySettings,
     planner: Any,
+    stream: IO[str] | None,
 ) -> dict[str, Any]:
     """Load ``optimal.json`` and compute the missing pairs (each once, on ``pool``)."""
+    import warnings
+
     path = base / "optimal.json"
     table = _read_optimal(path)
-    limit = optimal_time_limit if optimal_time_limit is not None else time_limit
+    limit = settings.optimal_limit
+    budget = settings.budget_expansions
     wanted: dict[str, tuple[str, str, str]] = {}
     for s in specs:
         wanted.setdefault(f"{s.domain}/{s.scene}", (s.task_source, s.scene_source, s.data))
-    missing = {k: v for k, v in wanted.items() if _stale(table.get(k), limit)}
-    futures = {
-        pool.submit(compute_optimal, tsrc, ssrc, limit, planner, data): key
-        for key, (tsrc, ssrc, data) in missing.items()
-    }
-    for fut in futures:
-        table[futures[fut]] = fut.result()
-        _write_json_atomic(path, table)
+    missing = [k for k in wanted if not _fresh(table.get(k), limit, budget)]
+    calls: list[tuple[Any, tuple[Any, ...], dict[str, Any]]] = [
+        (compute_optimal, (*wanted[k][:2], limit, planner, wanted[k][2], budget), {})
+        for k in missing
+    ]
+    with Progress("optimal plans", len(calls), stream) as bar:
+        for i, status, value in pool.map(_run_call, calls):
+            key = missing[i]
+            if status != "ok":
+                warnings.warn(f"the optimal plan of {key} failed: {value}", stacklevel=2)
+                value = {"status": "error", "error": str(value), "length": None, "plan": None,
+                         "time_limit": limit, "budget_expansions": budget}  # fmt: skip
+            table[key] = value
+            write_json_atomic(path, table)
+            bar.update(failed=value.get("length") is None)
+            hold(f"optimal:{bar.done}", base)
     return table
-
-
-def spec_dict(spec: TrialSpec) -> dict[str, Any]:
-    """A trial spec as a JSON-ready dictionary (for ``--dry-run`` listings)."""
-    return asdict(spec)

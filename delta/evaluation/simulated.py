@@ -91,23 +91,28 @@ STAGE_FAILURES: dict[str, tuple[str, ...]] = {
 
 _FAKE = "golden_statue"
 
-_PLAN_CACHE: dict[str, tuple[str, ...]] = {}
+_PLAN_CACHE: dict[tuple[str, float | None, int | None], tuple[str, ...]] = {}
 _PLAN_LOCK = threading.Lock()
 
 
-def reference_plan(instance: Any, *, time_limit: float | None = 60.0) -> tuple[str, ...]:
+def reference_plan(
+    instance: Any, *, time_limit: float | None = 60.0, planner: Any = None
+) -> tuple[str, ...]:
     """A valid plan of ``instance`` (its reference sub-goal chain, solved and concatenated).
 
-    Cached per instance name within the process.
+    ``planner`` (default: the native A* with LM-cut) solves each sub-problem
+    within ``time_limit`` seconds (``None``: no clock limit, for a planner
+    bounded by expansions).  Cached per instance, limit and planner bound
+    within the process.
     """
-    key = str(instance.name)
+    key = (str(instance.name), time_limit, getattr(planner, "node_limit", None))
     with _PLAN_LOCK:
         if key in _PLAN_CACHE:
             return _PLAN_CACHE[key]
     from delta.stages.base import StageContext
     from delta.stages.planning import AutoregressivePlanning
 
-    out = AutoregressivePlanning(time_limit=time_limit).run(
+    out = AutoregressivePlanning(planner=planner, time_limit=time_limit).run(
         StageContext("reference_plan"),
         domain=instance.domain,
         problem=instance.problem(),

@@ -4,7 +4,8 @@ Each finished trial is one JSON line, appended, flushed and ``fsync``-ed as
 the trial ends, so a run killed at any moment (even with ``SIGKILL``) loses
 at most the trials in flight.  On open the store
 
-* drops a torn last line (a write cut short by the kill),
+* drops a torn last line (a write cut short by the kill) and says so with a
+  :class:`ResultsWarning` (that trial is then run again),
 * keeps one record per trial key (method, domain, scene, trial) and rewrites
   the file atomically if it had to drop anything,
 * on ``resume``, forgets the trials that failed for LLM-service reasons so
@@ -24,12 +25,16 @@ from typing import Any
 from delta._jsonl import read_jsonl
 from delta.errors import Diagnostic, InputError
 
-__all__ = ["RETRY_OUTCOMES", "ResultsStore", "TrialKey", "trial_key"]
+__all__ = ["RETRY_OUTCOMES", "ResultsStore", "ResultsWarning", "TrialKey", "trial_key"]
 
 TrialKey = tuple[str, str, str, int]
 
 #: Outcomes that ``--resume`` runs again (the LLM service, not the method, failed).
 RETRY_OUTCOMES: frozenset[str] = frozenset({"llm_error"})
+
+
+class ResultsWarning(UserWarning):
+    """Something in a results file was repaired (a torn last line dropped)."""
 
 
 def trial_key(record: Mapping[str, Any]) -> TrialKey:
@@ -53,6 +58,15 @@ class ResultsStore:
         rewrite = False
         if self.path.exists():
             records, rewrite = self._read()
+            if rewrite:
+                import warnings
+
+                warnings.warn(
+                    f"{self.path}: the last line was cut short (a run killed while writing "
+                    "it); it is dropped and its trial runs again",
+                    ResultsWarning,
+                    stacklevel=2,
+                )
             for rec in records:
                 key = trial_key(rec)
                 if key in self._records:
