@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from delta.errors import SceneGraphError
-from delta.scene import SceneGraph, count_tokens, load_scene, prune_report
+from delta.scene import SceneGraph, connecting_rooms, count_tokens, load_scene, prune_report
 from delta.scene.prune import _approx_tokens
 
 TASKS = ["clean", "dining", "laundry", "office", "pc"]
@@ -154,3 +154,102 @@ def test_litellm_token_count_matches_default() -> None:
     enc = _bundled_encoding()
     assert enc is not None and n == len(enc.encode(text))
     assert count_tokens(text, "gpt-4o", method="litellm") > 5
+
+
+# -- rooms: connecting_rooms and prune(rooms=...) ------------------------------------
+
+
+def _graph(edges: list[tuple[str, str]], lone: tuple[str, ...] = ()) -> SceneGraph:
+    rooms: dict[str, dict[str, object]] = {}
+    for a, b in edges:
+        rooms.setdefault(a, {"items": {}, "neighbor": []})
+        rooms.setdefault(b, {"items": {}, "neighbor": []})
+        rooms[a]["neighbor"].append(b)  # type: ignore[union-attr]
+        rooms[b]["neighbor"].append(a)  # type: ignore[union-attr]
+    for r in lone:
+        rooms[r] = {"items": {}, "neighbor": []}
+    return load_scene({"rooms": rooms})
+
+
+def test_connecting_rooms_drops_dead_ends_and_keeps_cycles() -> None:
+    # a cycle a-b-c-d-a, a tail d-e-f, a branch b-g with a cycle g-h-i-g
+    scene = _graph(
+        [("a", "b"), ("b", "c"), ("c", "d"), ("d", "a"), ("d", "e"), ("e", "f"),
+         ("b", "g"), ("g", "h"), ("h", "i"), ("i", "g")]
+    )  # fmt: skip
+    assert connecting_rooms(scene, {"a", "c"}) == ["a", "b", "c", "d"]
+    # a terminal at the end of the tail keeps the tail and the cycle it hangs off
+    assert connecting_rooms(scene, {"a", "f"}) == ["a", "b", "c", "d", "e", "f"]
+    # a terminal inside the far cycle keeps the way there (both ways round the first cycle)
+    assert connecting_rooms(scene, {"e", "h"}) == ["a", "b", "c", "d", "e", "g", "h", "i"]
+    # one terminal: just its block (here the lone room), nothing hanging off it
+    assert connecting_rooms(scene, {"f"}) == ["f"]
+    assert connecting_rooms(scene, set()) == []
+    assert connecting_rooms(scene, {"nowhere"}) == []
+
+
+def test_connecting_rooms_keeps_every_shortest_path() -> None:
+    """Rooms on any path between terminals stay: every shortest walk is still possible."""
+    scene = _graph([("s", "x"), ("x", "t"), ("s", "y"), ("y", "t"), ("t", "z")], lone=("w",))
+    kept = connecting_rooms(scene, {"s", "t", "w"})
+    assert kept == ["s", "x", "t", "y", "w"]  # z is a dead end; w is a terminal on its own
+    pruned = scene.prune([], rooms=kept)
+    for a in ("s", "t"):
+        for b in ("s", "t"):
+            assert pruned.distance(a, b) == scene.distance(a, b)
+
+
+def test_prune_with_rooms_keeps_only_them() -> None:
+    scene = load_scene(
+        {
+            "rooms": {
+                "a": {"items": {"mop": {}}, "neighbor": ["b"]},
+                "b": {"items": {"cup": {}}, "neighbor": ["a", "c"]},
+                "c": {"items": {"pen": {}}, "neighbor": ["b"]},
+            },
+            "agent": {"position": "a"},
+            "humans": {"ann": {"position": "c"}},
+        }
+    )
+    pruned = scene.prune(["mop", "cup"], rooms=["a", "b"])
+    assert pruned.room_names() == ["a", "b"]
+    assert pruned.adjacency() == {"a": ["b"], "b": ["a"]}
+    assert pruned.item_names() == ["mop", "cup"]
+    assert pruned.humans == []  # ann's room went
+    assert scene.room_names() == ["a", "b", "c"]  # unchanged
+
+
+def test_prune_with_rooms_refuses_an_item_outside_them() -> None:
+    scene = load_scene(
+        {
+            "rooms": {
+                "a": {"items": {"mop": {}}, "neighbor": ["b"]},
+                "b": {"items": {"cup": {}}, "neighbor": ["a"]},
+            },
+            "agent": {"position": "a"},
+        }
+    )
+    with pytest.raises(SceneGraphError) as info:
+        scene.prune(["cup"], rooms=["a", "x"])
+    text = " ".join(d.message for d in info.value.diagnostics)
+    assert "unknown room 'x'" in text and "item 'cup' is kept but its room 'b' is not" in text
+    with pytest.raises(SceneGraphError, match="agent's room"):
+        scene.prune([], rooms=["b"])
+
+
+def test_lookups_follow_the_rooms_of_a_copy() -> None:
+    scene = load_scene(
+        {
+            "rooms": {
+                "a": {"items": {"shelf": {"content": {"book": {}}}}, "neighbor": ["b"]},
+                "b": {"items": {"cup": {}}, "neighbor": ["a"]},
+            }
+        }
+    )
+    assert scene.has_item("book") and scene.locate("book").containers == ("shelf",)
+    assert scene.item("cup").name == "cup" and scene.has_room("b")
+    copy = scene.model_copy(update={"rooms": scene.rooms[:1]})
+    assert not copy.has_item("cup") and not copy.has_room("b")
+    with pytest.raises(SceneGraphError, match="unknown item 'cup'"):
+        copy.item("cup")
+    assert scene.has_item("cup")  # the original's index is its own

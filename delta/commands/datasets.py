@@ -9,7 +9,8 @@ items unless ``--full``), ``--domain`` the PDDL domain, ``--knowledge`` the
 natural-language domain knowledge.  ``--data DIR`` reads a folder laid out as
 the DELTA authors' release instead: ``list`` shows its scenes, tasks and the
 pairs with a ground truth (and whether each has the authors' problem),
-``show SCENE TASK`` one pair.
+``show SCENE TASK`` one pair.  ``delta datasets building --template SCENE
+--copies N --out FILE`` writes a building made of N copies of a scene.
 """
 
 from __future__ import annotations
@@ -50,6 +51,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--knowledge", action="store_true", help="print the natural-language domain knowledge"
     )
     p_show.add_argument("--json", action="store_true", help="print one JSON object")
+    p_build = sub.add_parser(
+        "building",
+        help="write a building made of copies of a scene (to try delta at scale)",
+        description="Join COPIES copies of a scene into one building: copy 0 is the template, "
+        "copy k has its rooms and items suffixed _c<k> and its first room joined to copy "
+        "k-1's first room, so a task on the template plans the same in the building.",
+    )
+    p_build.add_argument(
+        "--template", required=True, help="a built-in scene name or a scene file (any format)"
+    )
+    p_build.add_argument("--copies", required=True, type=int, metavar="N", help="copies (>= 1)")
+    p_build.add_argument("--out", required=True, metavar="FILE", help="the scene file to write")
+    p_build.add_argument(
+        "--format",
+        choices=("delta", "authors"),
+        default="authors",
+        help="our JSON format or the authors' nested format (default)",
+    )
 
 
 def overview(registry: datasets.Registry | None = None) -> dict[str, Any]:
@@ -214,8 +233,31 @@ def _run_release(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_building(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from delta.datasets.building import make_building
+    from delta.errors import DatasetError, Diagnostic
+    from delta.scene import save_scene
+
+    template = datasets.load_scene(args.template)
+    building = make_building(template, args.copies)
+    out = Path(args.out)
+    try:
+        save_scene(building, out, fmt=args.format)
+    except OSError as e:
+        raise DatasetError(
+            diagnostics=[Diagnostic(f"cannot write the building: {e.strerror or e}", file=str(out))]
+        ) from None
+    items = len(building.item_names())
+    print(f"{out}: {len(building.rooms)} rooms, {items} items ({args.copies} x {template.name})")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``delta datasets``."""
+    if getattr(args, "datasets_command", None) == "building":
+        return _run_building(args)
     if getattr(args, "data", None) is not None:
         return _run_release(args)
     cmd = getattr(args, "datasets_command", None)

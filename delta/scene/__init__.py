@@ -29,7 +29,14 @@ from delta.scene.model import (
     SceneGraphWarning,
     default_kind,
 )
-from delta.scene.prune import CollapsedView, PruneReport, count_tokens, prune, prune_report
+from delta.scene.prune import (
+    CollapsedView,
+    PruneReport,
+    connecting_rooms,
+    count_tokens,
+    prune,
+    prune_report,
+)
 from delta.scene.render import render, to_dot
 
 __all__ = [
@@ -44,6 +51,7 @@ __all__ = [
     "SceneGraph",
     "SceneGraphWarning",
     "compile_problem",
+    "connecting_rooms",
     "count_tokens",
     "default_kind",
     "dumps_scene",

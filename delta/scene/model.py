@@ -18,7 +18,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationInfo, model_validator
 
 from delta.errors import Diagnostic, SceneGraphError
 
@@ -174,6 +174,23 @@ class ItemLocation:
     containers: tuple[str, ...] = ()
 
 
+class _Lookup:
+    """Rooms and items of a list of rooms by name (see :meth:`SceneGraph._index`)."""
+
+    __slots__ = ("item", "room", "rooms")
+
+    def __init__(self, rooms: list[Room]) -> None:
+        self.rooms = rooms
+        self.room: dict[str, Room] = {}
+        self.item: dict[str, tuple[Item, ItemLocation]] = {}
+        for r in rooms:
+            self.room.setdefault(r.name, r)
+            for it, chain in r.walk():
+                self.item.setdefault(
+                    it.name, (it, ItemLocation(r.name, tuple(c.name for c in chain)))
+                )
+
+
 class SceneGraph(_Frozen):
     """A 3D scene graph of one building (see the module docstring).
 
@@ -191,6 +208,7 @@ class SceneGraph(_Frozen):
     attributes: dict[str, Any] = Field(default_factory=dict)
     """Top-level keys of the source file that have no field here."""
     warnings: list[str] = Field(default_factory=list, exclude=True, repr=False)
+    _lookup: _Lookup | None = PrivateAttr(default=None)
 
     # ------------------------------------------------------------------ validation
 
@@ -211,12 +229,24 @@ class SceneGraph(_Frozen):
 
     # ------------------------------------------------------------------ lookups
 
+    def _index(self) -> _Lookup:
+        """Rooms and items by name, built on first use (a scene is immutable).
+
+        The index belongs to the list of rooms it was built from: a copy
+        with other rooms (``model_copy(update={"rooms": ...})``) builds its own.
+        """
+        got = self._lookup
+        if got is None or got.rooms is not self.rooms:
+            got = _Lookup(self.rooms)
+            self._lookup = got
+        return got
+
     def room(self, name: str) -> Room:
         """The room called ``name`` (:class:`~delta.errors.SceneGraphError` if unknown)."""
-        for r in self.rooms:
-            if r.name == name:
-                return r
-        raise _unknown("room", [name], self.room_names())
+        r = self._index().room.get(name)
+        if r is None:
+            raise _unknown("room", [name], self.room_names())
+        return r
 
     def room_names(self) -> list[str]:
         """Names of all rooms, in order."""
@@ -224,7 +254,11 @@ class SceneGraph(_Frozen):
 
     def has_room(self, name: str) -> bool:
         """True if a room called ``name`` exists."""
-        return any(r.name == name for r in self.rooms)
+        return name in self._index().room
+
+    def has_item(self, name: str) -> bool:
+        """True if an item called ``name`` exists (nested ones too)."""
+        return name in self._index().item
 
     def iter_items(self) -> Iterator[tuple[Item, ItemLocation]]:
         """Every item (nested ones too) with its location, depth first."""
@@ -238,17 +272,17 @@ class SceneGraph(_Frozen):
 
     def item(self, name: str) -> Item:
         """The item called ``name`` (:class:`~delta.errors.SceneGraphError` if unknown)."""
-        for it, _ in self.iter_items():
-            if it.name == name:
-                return it
-        raise _unknown("item", [name], self.item_names())
+        got = self._index().item.get(name)
+        if got is None:
+            raise _unknown("item", [name], self.item_names())
+        return got[0]
 
     def locate(self, name: str) -> ItemLocation:
         """Where item ``name`` is: room and container chain (outermost first)."""
-        for it, loc in self.iter_items():
-            if it.name == name:
-                return loc
-        raise _unknown("item", [name], self.item_names())
+        got = self._index().item.get(name)
+        if got is None:
+            raise _unknown("item", [name], self.item_names())
+        return got[1]
 
     def items_in(self, room: str, *, nested: bool = True) -> list[Item]:
         """Items of ``room``: all of them (``nested=True``) or only those standing in it."""
@@ -357,15 +391,17 @@ class SceneGraph(_Frozen):
 
     # ------------------------------------------------------------------ views and formats
 
-    def prune(self, keep: Sequence[str]) -> SceneGraph:
+    def prune(self, keep: Sequence[str], *, rooms: Sequence[str] | None = None) -> SceneGraph:
         """A copy with only the items in ``keep`` (plus containers needed to reach them).
 
-        All rooms, connections, the agent and humans stay.  Unknown names raise
-        :class:`~delta.errors.SceneGraphError` listing them with suggestions.
+        All rooms, connections, the agent and humans stay, unless ``rooms``
+        names the rooms to keep (see :func:`delta.scene.prune.prune`).
+        Unknown names raise :class:`~delta.errors.SceneGraphError` listing
+        them with suggestions.
         """
         from delta.scene.prune import prune
 
-        return prune(self, keep)
+        return prune(self, keep, rooms=rooms)
 
     def collapse(self) -> CollapsedView:
         """The rooms-only view (items hidden), to be expanded room by room (SayPlan)."""

@@ -1,7 +1,12 @@
 """Pruning a scene graph to the items a task needs, the collapsed (SayPlan) view, token counts.
 
 * :func:`prune` keeps the requested items, the containers needed to reach the
-  nested ones, every room and connection, the agent and the humans.
+  nested ones, every room and connection (or the rooms it is given), the agent
+  and the humans.
+* :func:`connecting_rooms` finds the rooms a walk between given rooms can
+  need: those on some simple path between two of them.  A part of the
+  building hanging off one door with nothing needed in it is never worth
+  entering, so pruning a building keeps its size to what the task touches.
 * :class:`CollapsedView` shows rooms only; :meth:`CollapsedView.expand` and
   :meth:`CollapsedView.contract` show or hide one room's items and return a
   new view (the set of expanded rooms is :attr:`CollapsedView.expanded`).
@@ -20,7 +25,7 @@ import os
 import re
 import sys
 import threading
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -28,7 +33,14 @@ from typing import Any, Literal
 from delta.errors import Diagnostic, SceneGraphError
 from delta.scene.model import Item, Room, SceneGraph
 
-__all__ = ["CollapsedView", "PruneReport", "count_tokens", "prune", "prune_report"]
+__all__ = [
+    "CollapsedView",
+    "PruneReport",
+    "connecting_rooms",
+    "count_tokens",
+    "prune",
+    "prune_report",
+]
 
 
 def _prune_item(item: Item, keep: set[str]) -> Item | None:
@@ -38,19 +50,27 @@ def _prune_item(item: Item, keep: set[str]) -> Item | None:
     return None
 
 
-def prune(scene: SceneGraph, keep: Sequence[str] | Iterable[str]) -> SceneGraph:
+def prune(
+    scene: SceneGraph,
+    keep: Sequence[str] | Iterable[str],
+    *,
+    rooms: Iterable[str] | None = None,
+) -> SceneGraph:
     """A copy of ``scene`` with only the items in ``keep`` and the containers above them.
 
-    Rooms, connections, the agent and humans are all kept.  Unknown names raise
-    :class:`~delta.errors.SceneGraphError` listing every one with close-match
-    suggestions.  Items the agent holds are kept too.
+    Rooms, connections, the agent and humans are all kept, unless ``rooms``
+    names the rooms to keep: then the others go with their items, the kept
+    rooms' neighbours are the kept ones, and humans in the dropped rooms go
+    too.  Unknown names raise :class:`~delta.errors.SceneGraphError` listing
+    every one with close-match suggestions, and so does a kept item (or the
+    agent) in a room that is not kept.  Items the agent holds are kept too.
     """
     wanted = list(dict.fromkeys(keep))
-    known = scene.item_names()
-    missing = [n for n in wanted if n not in set(known)]
+    missing = [n for n in wanted if not scene.has_item(n)]
     if missing:
         import difflib
 
+        known = scene.item_names()
         diags = []
         for n in missing:
             close = difflib.get_close_matches(n, known, n=3)
@@ -66,11 +86,164 @@ def prune(scene: SceneGraph, keep: Sequence[str] | Iterable[str]) -> SceneGraph:
     keep_set = set(wanted)
     if scene.agent is not None:
         keep_set.update(scene.agent.holding)
-    rooms = []
+    room_set: set[str] | None = None
+    if rooms is not None:
+        room_set = set(rooms)
+        _check_rooms(scene, room_set, keep_set)
+    out_rooms = []
     for r in scene.rooms:
+        if room_set is not None and r.name not in room_set:
+            continue
         items = [k for it in r.items if (k := _prune_item(it, keep_set)) is not None]
-        rooms.append(r.model_copy(update={"items": items, "neighbors": list(r.neighbors)}))
-    return scene.model_copy(update={"rooms": rooms, "warnings": []})
+        neighbors = [n for n in r.neighbors if room_set is None or n in room_set]
+        out_rooms.append(r.model_copy(update={"items": items, "neighbors": neighbors}))
+    update: dict[str, object] = {"rooms": out_rooms, "warnings": []}
+    if room_set is not None:
+        used = {r.floor for r in scene.rooms}
+        kept_floors = {r.floor for r in out_rooms}
+        update["floors"] = [f for f in scene.floors if f in kept_floors or f not in used]
+        update["humans"] = [h for h in scene.humans if h.position in room_set]
+    return scene.model_copy(update=update)
+
+
+def _check_rooms(scene: SceneGraph, rooms: set[str], items: set[str]) -> None:
+    diags = []
+    for name in sorted(rooms):
+        if not scene.has_room(name):
+            diags.append(
+                Diagnostic(f"cannot keep unknown room {name!r}", text=name, expected="a room name")
+            )
+    for name in sorted(items):
+        where = scene.locate(name).room
+        if where not in rooms:
+            diags.append(
+                Diagnostic(
+                    f"item {name!r} is kept but its room {where!r} is not",
+                    text=name,
+                    expected="the rooms of every kept item among the kept rooms",
+                )
+            )
+    if scene.agent is not None and scene.agent.position not in rooms:
+        diags.append(
+            Diagnostic(
+                f"the agent's room {scene.agent.position!r} is not kept",
+                text=scene.agent.position,
+                expected="the agent's room among the kept rooms",
+            )
+        )
+    if diags:
+        raise SceneGraphError(diagnostics=diags)
+
+
+def connecting_rooms(scene: SceneGraph, terminals: Iterable[str]) -> list[str]:
+    """The rooms on some simple path between two of the ``terminals`` (in scene order).
+
+    The terminals are the rooms a plan must reach (where its items are, the
+    agent's room, rooms the goal names).  A walk between two of them that
+    enters a part of the building hanging off a single room and comes back
+    out through it has only wasted moves there, so such parts are left out
+    when they hold no terminal: in the block-cut tree of the room graph
+    (its biconnected blocks joined at the rooms they share) the unmarked
+    leaves are pruned until every leaf holds a terminal.  Rooms of blocks
+    that remain are on a simple path between two terminals (within a
+    biconnected block any room lies on a simple path between any two
+    others).  A single terminal is kept alone.  Runs in time linear in rooms
+    and doors.  Unknown names are ignored; with no terminal in a part of the
+    building, nothing of it is kept.
+    """
+    names = scene.room_names()
+    adj = {r.name: [n for n in r.neighbors if n != r.name] for r in scene.rooms}
+    marked_rooms = {t for t in terminals if t in adj}
+    if len(marked_rooms) <= 1:
+        return [v for v in names if v in marked_rooms]
+    blocks = _blocks(names, adj)
+    # Block-cut tree: block nodes 0..B-1, cut-room nodes B.. .
+    member: dict[str, list[int]] = {}
+    for k, blk in enumerate(blocks):
+        for v in blk:
+            member.setdefault(v, []).append(k)
+    cuts = [v for v in names if len(member.get(v, ())) > 1]
+    node_of_cut = {v: len(blocks) + i for i, v in enumerate(cuts)}
+    n = len(blocks) + len(cuts)
+    tree: list[list[int]] = [[] for _ in range(n)]
+    for v, c in node_of_cut.items():
+        for k in member[v]:
+            tree[k].append(c)
+            tree[c].append(k)
+    marked = [False] * n
+    for k, blk in enumerate(blocks):
+        marked[k] = any(v in marked_rooms and v not in node_of_cut for v in blk)
+    for v, c in node_of_cut.items():
+        marked[c] = v in marked_rooms
+    degree = [len(t) for t in tree]
+    alive = [True] * n
+    queue = [k for k in range(n) if degree[k] <= 1 and not marked[k]]
+    while queue:
+        k = queue.pop()
+        if not alive[k]:
+            continue
+        alive[k] = False
+        for j in tree[k]:
+            if alive[j]:
+                degree[j] -= 1
+                if degree[j] <= 1 and not marked[j]:
+                    queue.append(j)
+    keep: set[str] = set()
+    for k, blk in enumerate(blocks):
+        if alive[k]:
+            keep.update(blk)
+    for v, c in node_of_cut.items():
+        if alive[c]:
+            keep.add(v)
+    return [v for v in names if v in keep]
+
+
+def _blocks(names: list[str], adj: dict[str, list[str]]) -> list[list[str]]:
+    """Biconnected blocks of an undirected graph (Hopcroft-Tarjan, iterative); a lone
+    room is a block of its own."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    blocks: list[list[str]] = []
+    counter = 0
+    for root in names:
+        if root in index:
+            continue
+        index[root] = low[root] = counter
+        counter += 1
+        if not adj[root]:
+            blocks.append([root])
+            continue
+        edges: list[tuple[str, str]] = []
+        stack: list[tuple[str, str | None, Iterator[str]]] = [(root, None, iter(adj[root]))]
+        while stack:
+            v, parent, it = stack[-1]
+            advanced = False
+            for w in it:
+                if w not in index:
+                    index[w] = low[w] = counter
+                    counter += 1
+                    edges.append((v, w))
+                    stack.append((w, v, iter(adj[w])))
+                    advanced = True
+                    break
+                if w != parent and index[w] < index[v]:
+                    edges.append((v, w))
+                    low[v] = min(low[v], index[w])
+            if advanced:
+                continue
+            stack.pop()
+            if parent is not None:
+                low[parent] = min(low[parent], low[v])
+                if low[v] >= index[parent]:
+                    blk: dict[str, None] = {}
+                    while edges:
+                        a, b = edges.pop()
+                        blk[a] = None
+                        blk[b] = None
+                        if (a, b) == (parent, v):
+                            break
+                    blocks.append(list(blk))
+    return blocks
 
 
 @dataclass(frozen=True)

@@ -14,20 +14,26 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from delta.errors import Diagnostic, PlanFormatError
 from delta.pddl.model import And, Atom, Domain, Formula, Not, Problem
 from delta.pddl.writer import formula_to_pddl
 from delta.planning.simulate import goal_from_text
+from delta.planning.task import GroundOperator, GroundTask, ids_of, mask_of
 from delta.stages.base import CheckFailure, Stage, StageContext
 from delta.stages.checks import check_goal_objects
 from delta.stages.prompting import render_prompt
 from delta.subgoals import SubGoal, SubGoalSequence
+
+if TYPE_CHECKING:
+    from delta.planning.chain import ChainTask
 
 __all__ = [
     "AutoDecomposition",
@@ -83,7 +89,7 @@ def _describe(lit: Formula) -> str:
     return f"achieve {lit}"
 
 
-class NoDecomposition(Stage):
+class NoDecomposition(Stage[DecompositionOutput]):
     """The whole goal as a single sub-goal (the paper's "w/o dp." ablation)."""
 
     name = "goal_decomposition"
@@ -97,7 +103,7 @@ class NoDecomposition(Stage):
         )
 
 
-class AutoDecomposition(Stage):
+class AutoDecomposition(Stage[DecompositionOutput]):
     """Offline decomposition by goal-atom interactions (see the module docstring).
 
     ``accumulate`` (default true) makes each sub-problem keep the earlier
@@ -106,9 +112,12 @@ class AutoDecomposition(Stage):
     achiever of a goal literal needs (the mainboard in the living room, each
     part installed), which splits goals with few literals but long plans.
     ``lookahead`` (default 4): among the next steps the orderings allow, the
-    one with the cheapest sub-plan from the state so far goes first (trial
-    sub-plans of at most ``lookahead_time_limit`` seconds each); 1 keeps the
-    static order.
+    one with the cheapest sub-plan from the state so far goes first; 1 keeps
+    the static order.  The problem is grounded once: the orderings and every
+    trial sub-plan work on that one ground task (the problem's objects only,
+    i.e. the pruned scene's), each trial an optimal search of at most
+    ``lookahead_budget`` expanded nodes (so the choice does not depend on the
+    machine's speed).
     """
 
     name = "goal_decomposition"
@@ -118,17 +127,19 @@ class AutoDecomposition(Stage):
         accumulate: bool = True,
         landmarks: bool = True,
         lookahead: int = 4,
-        lookahead_time_limit: float | None = 5.0,
+        lookahead_budget: int = 10_000,
     ) -> None:
         self.accumulate = accumulate
         self.landmarks = landmarks
         self.lookahead = lookahead
-        self.lookahead_time_limit = lookahead_time_limit
+        self.lookahead_budget = lookahead_budget
 
     def run(
         self, ctx: StageContext, *, domain: Domain, problem: Problem, task: Any = None
     ) -> DecompositionOutput:
         """Order the goal's literals and their landmarks; merge those that destroy each other."""
+        from delta.planning.chain import ChainTask
+
         literals = goal_literals(problem.goal)
         if literals is None:
             ctx.note("goal is not a conjunction of literals: one sub-goal")
@@ -142,8 +153,22 @@ class AutoDecomposition(Stage):
         if mapping is not None:
             agent_types.add(mapping.agent_type)
         agents = frozenset(o.name for o in problem.objects if set(o.types) & agent_types)
-        steps = order_literals(domain, problem, literals, landmarks=self.landmarks, agents=agents)
-        sequence = self._sequence(ctx, domain, problem, steps)
+        # The things whose relevance a trial sub-plan is restricted to: neither agents nor rooms.
+        focus: frozenset[str] | None = None
+        if mapping is not None:
+            focus = frozenset(
+                o.name
+                for o in problem.objects
+                if o.name not in agents and mapping.room_type not in o.types
+            )
+        chain = ChainTask(domain, problem)
+        ctx.note(
+            f"grounded once: {len(chain.task.operators)} actions, {chain.task.num_facts} facts"
+        )
+        steps = order_literals(
+            domain, problem, literals, landmarks=self.landmarks, agents=agents, task=chain.task
+        )
+        sequence = self._sequence(ctx, chain, steps, focus, agents)
         n_landmarks = sum(1 for st in steps if not st.is_goal)
         ctx.note(
             f"{len(steps)} sub-goals from {len(literals)} goal literals"
@@ -152,7 +177,12 @@ class AutoDecomposition(Stage):
         return DecompositionOutput(SubGoalSequence(subgoals=sequence, accumulate=False))
 
     def _sequence(
-        self, ctx: StageContext, domain: Domain, problem: Problem, steps: list[Step]
+        self,
+        ctx: StageContext,
+        chain: ChainTask,
+        steps: list[Step],
+        focus: frozenset[str] | None = None,
+        agents: frozenset[str] = frozenset(),
     ) -> list[SubGoal]:
         """The steps as sub-goals, in static order or chosen greedily by lookahead."""
         kept: list[Formula] = []
@@ -165,60 +195,36 @@ class AutoDecomposition(Stage):
             parts = list(dict.fromkeys([*held, *step.facts]))
             return parts[0] if len(parts) == 1 else And(tuple(parts))
 
-        planner = None
-        state: frozenset[Atom] = frozenset(problem.init)
-        if self.lookahead > 1:
-            from delta.planning.planner import NativePlanner
-
-            planner = ctx.planner or NativePlanner()
+        trials = (
+            _Trials(chain, self.lookahead_budget, focus, agents) if self.lookahead > 1 else None
+        )
+        state = chain.task.initial
         placed: set[int] = set()
         out: list[SubGoal] = []
-        looked = 0
-        to_go: _ToGo | None = None
         while len(placed) < len(steps):
             ready = [k for k, st in enumerate(steps) if k not in placed and st.deps <= placed]
             choice = ready[0]
-            if planner is not None and len(ready) > 1:
-                if to_go is None:
-                    to_go = _ToGo(domain, problem)
+            if trials is not None and len(ready) > 1:
                 cands = ready[: self.lookahead]
 
-                def then(a: int) -> list[tuple[int, Formula]]:
+                def then(a: int) -> list[Formula]:
                     nxt = [
                         k
                         for k, st in enumerate(steps)
                         if k not in placed and k != a and st.deps <= placed | {a}
                     ][: self.lookahead]
                     extra = steps[a].facts if steps[a].is_goal and self.accumulate else []
-                    out2: list[tuple[int, Formula]] = []
+                    out2: list[Formula] = []
                     for b in nxt:
-                        fb = formula_of(steps[b])
-                        parts = list(dict.fromkeys([*_parts(fb), *extra]))
-                        out2.append((b, parts[0] if len(parts) == 1 else And(tuple(parts))))
+                        parts = list(dict.fromkeys([*_parts(formula_of(steps[b])), *extra]))
+                        out2.append(parts[0] if len(parts) == 1 else And(tuple(parts)))
                     return out2
 
-                choice, state, calls = _cheapest(
-                    planner,
-                    domain,
-                    problem,
-                    state,
-                    cands,
-                    [formula_of(steps[k]) for k in cands],
-                    self.lookahead_time_limit,
-                    to_go,
-                    then,
+                choice, state = trials.cheapest(
+                    state, cands, [formula_of(steps[k]) for k in cands], then
                 )
-                looked += calls
-            elif planner is not None:
-                state = _advance(
-                    planner,
-                    domain,
-                    problem,
-                    state,
-                    formula_of(steps[choice]),
-                    self.lookahead_time_limit,
-                )
-                looked += 1
+            elif trials is not None:
+                state = trials.advance(state, formula_of(steps[choice]))
             step = steps[choice]
             formula = formula_of(step)
             placed.add(choice)
@@ -232,112 +238,230 @@ class AutoDecomposition(Stage):
                     active[g] = step.supports
                 nl = "; ".join(f"first {_describe(g)}" for g in step.facts)
             out.append(SubGoal(nl=nl, pddl=formula_to_pddl(formula)))
-        if looked:
-            ctx.note(f"ordered by lookahead: {looked} trial sub-plans")
+        if trials is not None and trials.calls:
+            ctx.note(
+                f"ordered by lookahead: {trials.calls} trial sub-plans, {trials.expanded} expanded"
+            )
         return out
-
-
-class _ToGo:
-    """LM-cut's estimate of the full goal's cost from a state (grounded once)."""
-
-    def __init__(self, domain: Domain, problem: Problem) -> None:
-        from delta.planning.grounding import ground
-        from delta.planning.heuristics import HEURISTICS
-
-        self.task = ground(domain, problem)
-        self.h = HEURISTICS["lmcut"](self.task)
-
-    def __call__(self, state: frozenset[Atom]) -> float:
-        value = float(self.h(self.task.state_of(state)))
-        return value if value != float("inf") else 1e9
-
-
-def _advance(
-    planner: Any,
-    domain: Domain,
-    problem: Problem,
-    state: frozenset[Atom],
-    goal: Formula,
-    time_limit: float | None,
-) -> frozenset[Atom]:
-    """The state after planning ``goal`` from ``state`` (unchanged when that fails)."""
-    from delta.planning.simulate import problem_from_state, simulate
-
-    sub = problem_from_state(problem, state, goal=goal)
-    res = planner.solve(domain, sub, time_limit=time_limit)
-    if res.solved and res.plan is not None:
-        sim = simulate(domain, sub, res.plan)
-        if sim.ok:
-            return sim.final_state
-    return state
 
 
 def _parts(f: Formula) -> list[Formula]:
     return list(f.parts) if isinstance(f, And) else [f]
 
 
-def _cheapest(
-    planner: Any,
-    domain: Domain,
-    problem: Problem,
-    state: frozenset[Atom],
-    candidates: list[int],
-    goals: list[Formula],
-    time_limit: float | None,
-    to_go: _ToGo,
-    then: Any = None,
-) -> tuple[int, frozenset[Atom], int]:
-    """The best candidate by a two-step lookahead.
+def _compact(
+    task: GroundTask,
+    ops: list[GroundOperator],
+    start: int,
+    pos: tuple[int, ...],
+    neg: tuple[int, ...],
+) -> tuple[GroundTask, dict[int, GroundOperator]]:
+    """``ops`` as a task over the facts they (and the goal) mention, renumbered, from ``start``.
 
-    A candidate's score is its sub-plan's cost plus the cheapest sub-plan of
-    a step that may follow it (``then(candidate)`` lists those with their
-    goals), plus LM-cut's estimate of the full goal from where that leaves
-    the robot: a cheap step that strands the robot far from the rest loses to
-    a dearer one on the way.  Candidates that cannot be planned are passed
-    over; when none can, the first candidate is chosen and the state is left
-    as it is.  Returns the choice, the state after it and the number of trial
-    sub-plans.
+    The heuristic's and the search's work then follows the trial, not the
+    whole task's facts.  Returns the task and, by ``id``, the original of
+    each of its operators.
     """
-    from delta.planning.simulate import problem_from_state, simulate
+    from delta.planning.task import GroundConditionalEffect
 
-    calls = 0
-    cache: dict[tuple[frozenset[Atom], Formula], tuple[float, frozenset[Atom]] | None] = {}
+    used = set(pos) | set(neg)
+    for op in ops:
+        used.update(op.pre, op.pre_neg, op.add, op.delete)
+        for ce in op.cond_effects:
+            used.update(ce.cond, ce.cond_neg, ce.add, ce.delete)
+    order = sorted(used)
+    new_id = {f: k for k, f in enumerate(order)}
 
-    def trial(start: frozenset[Atom], goal: Formula) -> tuple[float, frozenset[Atom]] | None:
-        nonlocal calls
+    def m(ids: tuple[int, ...]) -> tuple[int, ...]:
+        return tuple(new_id[f] for f in ids)
+
+    back: dict[int, GroundOperator] = {}
+    out: list[GroundOperator] = []
+    for op in ops:
+        ces = tuple(
+            GroundConditionalEffect(m(ce.cond), m(ce.cond_neg), m(ce.add), m(ce.delete))
+            for ce in op.cond_effects
+        )
+        new = GroundOperator(
+            op.action, op.args, m(op.pre), m(op.pre_neg), m(op.add), m(op.delete), op.cost, ces
+        )
+        back[id(new)] = op
+        out.append(new)
+    initial = 0
+    for k, f in enumerate(order):
+        if start >> f & 1:
+            initial |= 1 << k
+    sub = GroundTask(
+        task.name,
+        task.domain_name,
+        tuple(task.facts[f] for f in order),
+        initial,
+        m(pos),
+        m(neg),
+        tuple(out),
+        has_action_costs=task.has_action_costs,
+    )
+    return sub, back
+
+
+class _Trials:
+    """Trial sub-plans of the lookahead on one ground task (states are its bitsets).
+
+    Each trial is an optimal search of at most ``budget`` expanded nodes;
+    results are cached by (state, goal).  With ``focus`` (the objects that
+    are neither agents nor rooms) a trial searches only the operators
+    relevant to its goal (:func:`~delta.stages.relevance.relevance` with that
+    focus, from the goal's objects, what the agents hold and what holds the
+    goal's objects in the trial's start state), so its cost follows the goal,
+    not the size of the task; when that finds no plan, the whole task is
+    searched.  ``calls`` and ``expanded`` count the searches run.
+    """
+
+    def __init__(
+        self,
+        chain: ChainTask,
+        budget: int,
+        focus: frozenset[str] | None = None,
+        agents: frozenset[str] = frozenset(),
+    ) -> None:
+        from delta.stages.relevance import index
+
+        self.chain = chain
+        self.budget = budget
+        self.focus = focus
+        self.agents = agents
+        self.calls = 0
+        self.expanded = 0
+        self._cache: dict[tuple[int, Formula], tuple[float, int] | None] = {}
+        self._to_go: dict[int, float] = {}
+        self._idx = index(chain.task) if focus is not None else None
+        self._deleted = (
+            {f for f, dels in self._idx.deleters.items() if dels} if self._idx else set()
+        )
+
+    def trial(self, start: int, goal: Formula) -> tuple[float, int] | None:
+        """(cost, end state) of an optimal sub-plan for ``goal`` from ``start``, or ``None``."""
         key = (start, goal)
-        if key not in cache:
-            calls += 1
-            sub = problem_from_state(problem, start, goal=goal)
-            res = planner.solve(domain, sub, time_limit=time_limit)
-            found: tuple[float, frozenset[Atom]] | None = None
-            if res.solved and res.plan is not None:
-                sim = simulate(domain, sub, res.plan)
-                if sim.ok:
-                    found = (
-                        float(res.cost if res.cost is not None else len(res.plan)),
-                        sim.final_state,
-                    )
-            cache[key] = found
-        return cache[key]
+        if key not in self._cache:
+            found: tuple[float, int] | None = None
+            ids = self.chain.goal_ids(goal)
+            if ids is not None:
+                ops = self._search(start, ids)
+                if ops is not None:
+                    cost = float(sum(op.cost for op in ops))
+                    found = (cost, self.chain.states_along(ops, start)[-1])
+            self._cache[key] = found
+        return self._cache[key]
 
-    best: tuple[float, int, frozenset[Atom]] | None = None
-    for k, goal in zip(candidates, goals):
-        first = trial(state, goal)
-        if first is None:
-            continue
-        cost, after = first
-        follow = [] if then is None else then(k)
-        seconds = [r for r in (trial(after, g) for _, g in follow) if r is not None]
-        if seconds:
-            score = cost + min(c + to_go(s2) for c, s2 in seconds)
-        else:
-            score = cost + to_go(after)
-        if best is None or score < best[0]:
-            best = (score, k, after)
-    if best is None:
-        return candidates[0], state, calls
-    return best[1], best[2], calls
+    def _search(
+        self, start: int, goal: tuple[tuple[int, ...], tuple[int, ...]]
+    ) -> tuple[GroundOperator, ...] | None:
+        from delta.planning.heuristics import HEURISTICS
+        from delta.planning.search import SearchStatus, astar
+
+        pos, neg = goal
+        if all(start >> f & 1 for f in pos) and not any(start >> f & 1 for f in neg):
+            return ()
+        if self.focus is not None and self._idx is not None:
+            # what holds already and nothing can undo needs no achiever
+            seeds = [f for f in pos if not start >> f & 1 or f in self._deleted]
+            sub, back = self._restricted(start, seeds, list(neg), pos)
+            self.calls += 1
+            res = astar(sub, HEURISTICS["lmcut"](sub), node_limit=self.budget)
+            self.expanded += res.expanded
+            if res.status is SearchStatus.SOLVED and res.operators is not None:
+                return tuple(back[id(op)] for op in res.operators if not op.action.startswith("__"))
+            if res.status is not SearchStatus.UNSOLVABLE:
+                return None  # out of budget: the whole task would not do better
+        self.calls += 1
+        full = self.chain.solve(start, goal, self.budget)
+        self.expanded += full.expanded
+        return full.operators
+
+    def _restricted(
+        self, start: int, seeds: list[int], neg: list[int], pos: tuple[int, ...]
+    ) -> tuple[GroundTask, dict[int, GroundOperator]]:
+        """The operators relevant to ``seeds`` as a task of their own facts, from ``start``.
+
+        Returns the task and, by ``id``, the whole task's operator of each of its operators.
+        """
+        from delta.stages.relevance import relevance
+
+        task = self.chain.task
+        assert self.focus is not None
+        focus = self.focus
+        keep: set[str] = {a for f in (*seeds, *neg) for a in task.facts[f].args if a in focus}
+        true = [task.facts[f] for f in ids_of(start)]
+        for atom in true:  # what the agents hold
+            if any(a in self.agents for a in atom.args):
+                keep.update(a for a in atom.args if a in focus)
+        grew = True
+        while grew:  # what holds the kept objects (a container, a surface), transitively
+            grew = False
+            for atom in true:
+                args = atom.args
+                if len(args) > 1 and args[0] in keep:
+                    for a in args[1:]:
+                        if a in focus and a not in keep:
+                            keep.add(a)
+                            grew = True
+        rel = relevance(task, seeds, neg, focus=focus, index=self._idx, keep=keep, refine=False)
+        ops = [task.operators[i] for i in sorted(rel.operators)]
+        if task.axioms:  # derived facts: keep the task's own numbering
+            sub = copy.copy(task)
+            sub.operators = tuple(ops)
+            sub.initial = start
+            sub.goal, sub.goal_neg = tuple(pos), tuple(neg)
+            sub.goal_mask, sub.goal_neg_mask = mask_of(pos), mask_of(neg)
+            sub.stats = None
+            return sub, {id(op): op for op in ops}
+        return _compact(task, ops, start, pos, tuple(neg))
+
+    def to_go(self, state: int) -> float:
+        """LM-cut's estimate of the full goal's cost from ``state`` (dead ends: 1e9)."""
+        got = self._to_go.get(state)
+        if got is None:
+            value = self.chain.estimate(state)
+            got = self._to_go[state] = value if value != float("inf") else 1e9
+        return got
+
+    def advance(self, state: int, goal: Formula) -> int:
+        """The state after planning ``goal`` from ``state`` (unchanged when that fails)."""
+        found = self.trial(state, goal)
+        return state if found is None else found[1]
+
+    def cheapest(
+        self,
+        state: int,
+        candidates: list[int],
+        goals: list[Formula],
+        then: Callable[[int], list[Formula]],
+    ) -> tuple[int, int]:
+        """The best candidate by a two-step lookahead, and the state after it.
+
+        A candidate's score is its sub-plan's cost plus the cheapest sub-plan
+        of a step that may follow it (``then(candidate)`` lists their goals),
+        plus LM-cut's estimate of the full goal from where that leaves the
+        robot: a cheap step that strands the robot far from the rest loses to
+        a dearer one on the way.  Candidates that cannot be planned are passed
+        over; when none can, the first is chosen and the state is left as it is.
+        """
+        best: tuple[float, int, int] | None = None
+        for k, goal in zip(candidates, goals):
+            first = self.trial(state, goal)
+            if first is None:
+                continue
+            cost, after = first
+            seconds = [r for r in (self.trial(after, g) for g in then(k)) if r is not None]
+            if seconds:
+                score = cost + min(c + self.to_go(s2) for c, s2 in seconds)
+            else:
+                score = cost + self.to_go(after)
+            if best is None or score < best[0]:
+                best = (score, k, after)
+        if best is None:
+            return candidates[0], state
+        return best[1], best[2]
 
 
 def _landmarks(
@@ -378,6 +502,7 @@ def order_literals(
     *,
     landmarks: bool = True,
     agents: frozenset[str] = frozenset(),
+    task: GroundTask | None = None,
 ) -> list[Step]:
     """Groups of goal literals (and landmark facts) in a good order.
 
@@ -395,12 +520,14 @@ def order_literals(
     * literals that every achiever of one of them achieves too go together.
 
     Strongly connected facts form one group; groups are ordered
-    topologically, ties in the goal's order (landmarks first).
+    topologically, ties in the goal's order (landmarks first).  ``task`` is
+    the problem's grounding when the caller has it already.
     """
     from delta.planning.grounding import ground
     from delta.stages.relevance import Relevance, index, relevance
 
-    task = ground(domain, problem)
+    if task is None:
+        task = ground(domain, problem)
     idx = index(task)
     facts: list[Formula] = list(literals)
     ids: list[tuple[int | None, bool]] = []
@@ -426,13 +553,24 @@ def order_literals(
                 relevance(task, [fid] if positive else [], [] if positive else [fid], index=idx)
             )
     no_adders = {f for f in range(task.num_facts) if not idx.adders.get(f)}
-    pre_of: list[set[int]] = []
+    pre_of: list[int] = []  # the preconditions nothing adds, of the operators relevant to each
+    dels: list[int] = []  # what the operators relevant to each may delete
+    adds: list[int] = []  # and add
     for r in rel:
         pre: set[int] = set()
+        d = a = 0
         if r is not None:
             for i in r.operators:
-                pre.update(task.operators[i].pre)
-        pre_of.append(pre & no_adders)
+                op = task.operators[i]
+                pre.update(op.pre)
+                d |= op.del_mask
+                a |= op.add_mask
+                for ce in op.cond_effects:
+                    d |= ce.del_mask
+                    a |= ce.add_mask
+        pre_of.append(mask_of(pre & no_adders))
+        dels.append(d)
+        adds.append(a)
     supports = {(lm, g) for lm, goals in needed_for.items() for g in goals}
     # Hard orderings first: doing them the other way round makes the task unsolvable
     # (an irreversible deletion), or they are what landmarks and co-achievement mean.
@@ -446,9 +584,9 @@ def order_literals(
             rb = rel[b]
             if a == b or rb is None or (a, b) in supports or (b, a) in supports:
                 continue
-            if rb.deletes(task, fa) if pa else rb.adds(task, fa):
+            if (dels[b] if pa else adds[b]) >> fa & 1:
                 soft[a].add(b)
-            if pre_of[a] and any(rb.deletes(task, f) for f in pre_of[a]):
+            if pre_of[a] & dels[b]:
                 hard[b].add(a)
     # Interference both ways is no evidence of an order (the relevance sets overlap).
     for a in range(n):
@@ -646,7 +784,7 @@ def parse_subgoal_answer(text: str) -> list[tuple[str, str]]:
     return out
 
 
-class GoalDecomposition(Stage):
+class GoalDecomposition(Stage[DecompositionOutput]):
     """The LLM splits the goal into ordered sub-goals (NL and PDDL each).
 
     ``accumulate`` makes every sub-problem keep the earlier sub-goals (as the

@@ -2,10 +2,11 @@
 
 * :class:`SceneGraphPruning`: the LLM lists the goal-relevant items; names
   that are not in the scene graph are reported back for repair, never
-  silently dropped.
+  silently dropped.  A scene too large for the prompt budget is pruned
+  rooms first, then the items of the chosen rooms.
 * :class:`RelevancePruning`: offline; keeps the items that can matter for the
-  goal by backward relevance over the domain's actions (see
-  :mod:`delta.stages.relevance`).
+  goal by backward relevance over the domain's action schemas (see
+  :mod:`delta.stages.relevance`), and the rooms that connect them.
 
 Both report the prompt size before and after pruning in the trace (pruning
 exists to cut it).
@@ -16,14 +17,16 @@ from __future__ import annotations
 import difflib
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from delta.errors import Diagnostic, PlanFormatError, StageError
+from delta.llm.base import Message
 from delta.outcomes import Outcome
 from delta.pddl.model import Domain
-from delta.scene.model import SceneGraph
+from delta.scene.model import Room, SceneGraph
 from delta.stages.base import CheckFailure, Stage, StageContext
 from delta.stages.prompting import render_prompt
 
@@ -83,37 +86,99 @@ def _tokens(scene: SceneGraph) -> int:
     return count_tokens(scene.to_prompt_text())
 
 
-def _pruned(ctx: StageContext, scene: SceneGraph, keep: list[str]) -> PruningOutput:
-    pruned = scene.prune(keep)
+def _pruned(
+    ctx: StageContext, scene: SceneGraph, keep: list[str], *, rooms: list[str] | None = None
+) -> PruningOutput:
+    pruned = scene.prune(keep, rooms=rooms)
     before, after = _tokens(scene), _tokens(pruned)
+    kept_rooms = "" if rooms is None else f" in {len(rooms)} of {len(scene.rooms)} rooms"
     ctx.note(
-        f"kept {len(pruned.item_names())} of {len(scene.item_names())} items; "
+        f"kept {len(pruned.item_names())} of {len(scene.item_names())} items{kept_rooms}; "
         f"prompt tokens {before} -> {after}"
     )
     return PruningOutput(pruned, sorted(keep))
 
 
-class SceneGraphPruning(Stage):
+class SceneGraphPruning(Stage[PruningOutput]):
     """The LLM keeps the goal-relevant items of the scene graph.
 
     ``keep_goal_items`` adds items that the goal names literally but the LLM
     left out (noted in the trace).  ``template`` replaces the built-in
-    prompt.
+    prompt, ``rooms_template`` the prompt of the rooms step below.
+
+    ``prompt_budget`` (tokens; default: the model's context size when litellm
+    knows it, else no limit) bounds every prompt of the stage.  A scene whose
+    prompt would exceed it is pruned hierarchically, as SayPlan does: first
+    the LLM chooses rooms on the collapsed graph (rooms, their neighbours and
+    item counts; in parts that fit the budget), then the relevant items among
+    those of the chosen rooms (again in parts that fit).  The pruned scene
+    then keeps the chosen rooms and those connecting them to the agent and
+    to the kept items (:func:`~delta.scene.prune.connecting_rooms`), so the
+    later prompts stay small too.  Every call's prompt size is in the trace
+    and the transcript.
     """
 
     name = "scene_graph_pruning"
     uses_llm = True
 
-    def __init__(self, keep_goal_items: bool = True, template: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        keep_goal_items: bool = True,
+        template: str | Path | None = None,
+        prompt_budget: int | None = None,
+        rooms_template: str | Path | None = None,
+    ) -> None:
         self.keep_goal_items = keep_goal_items
         self.template = template
+        self.prompt_budget = prompt_budget
+        self.rooms_template = rooms_template
 
     def run(
         self, ctx: StageContext, *, scene: SceneGraph, goal: str, domain_knowledge: str = ""
     ) -> PruningOutput:
         """Ask for the relevant items, check they exist, prune."""
+        if self.prompt_budget is not None and self.prompt_budget < 1:
+            raise StageError(
+                f"prompt_budget must be a positive number of tokens, not {self.prompt_budget}",
+                stage=self.name,
+                check=Outcome.LLM_ERROR.value,
+            )
         known = scene.item_names()
-        messages = render_prompt(
+        messages = self._items_prompt(scene, goal, domain_knowledge)
+        size = _message_tokens(messages)
+        budget = self.prompt_budget
+        if budget is None and size > _SMALLEST_CONTEXT:
+            budget = _context_size(ctx)
+        rooms: list[str] | None = None
+        if budget is None or size <= budget:
+            ctx.note(f"prompt of {size} tokens" + (f" (budget {budget})" if budget else ""))
+            keep = ctx.ask(messages, parse_item_list, checks=[_exist(known, "scene graph")])
+        else:
+            ctx.note(
+                f"the scene's prompt has {size} tokens, over the budget of {budget}: "
+                "choosing rooms first, then their items"
+            )
+            chosen = self._choose_rooms(ctx, scene, goal, domain_knowledge, budget)
+            keep = self._choose_items(ctx, scene, chosen, goal, domain_knowledge, budget)
+            terminals = set(chosen) | {scene.locate(n).room for n in keep}
+            if scene.agent is not None:
+                terminals.add(scene.agent.position)
+                terminals.update(scene.locate(h).room for h in scene.agent.holding)
+            rooms = _connected(scene, terminals)
+        if self.keep_goal_items:
+            words = set(re.findall(r"[a-z0-9_]+", goal.lower()))
+            extra = [n for n in known if n in words and n not in keep]
+            if extra:
+                ctx.note("added items the goal names but the answer left out: " + ", ".join(extra))
+                keep = [*keep, *extra]
+                if rooms is not None:
+                    rooms = _connected(scene, {*rooms, *(scene.locate(n).room for n in extra)})
+        return _pruned(ctx, scene, list(dict.fromkeys(keep)), rooms=rooms)
+
+    # -- prompts --------------------------------------------------------------
+
+    def _items_prompt(self, scene: SceneGraph, goal: str, domain_knowledge: str) -> list[Message]:
+        return render_prompt(
             self.template,
             "scene_graph_pruning",
             scene_text=scene.to_prompt_text(),
@@ -121,61 +186,235 @@ class SceneGraphPruning(Stage):
             domain_knowledge=domain_knowledge,
         )
 
-        def exist(names: list[str]) -> list[CheckFailure]:
-            unknown = [n for n in names if n not in set(known)]
-            if not unknown:
-                return []
-            hints = []
-            for n in unknown:
-                close = difflib.get_close_matches(n, known, n=1)
-                hints.append(f"{n} (did you mean {close[0]}?)" if close else n)
-            return [
-                CheckFailure(
-                    Outcome.HALLUCINATED_OBJECT,
-                    "these items are not in the scene graph: " + ", ".join(hints),
-                )
-            ]
+    def _rooms_prompt(
+        self,
+        part: SceneGraph,
+        goal: str,
+        domain_knowledge: str,
+        index: int,
+        parts: int,
+    ) -> list[Message]:
+        return render_prompt(
+            self.rooms_template,
+            "scene_graph_pruning_rooms",
+            graph_text=part.collapse().to_prompt_text(),
+            rooms=part.room_names(),
+            goal=goal,
+            domain_knowledge=domain_knowledge,
+            part=index,
+            parts=parts,
+        )
 
-        keep = ctx.ask(messages, parse_item_list, checks=[exist])
-        if self.keep_goal_items:
-            words = set(re.findall(r"[a-z0-9_]+", goal.lower()))
-            extra = [n for n in known if n in words and n not in keep]
-            if extra:
-                ctx.note("added items the goal names but the answer left out: " + ", ".join(extra))
-                keep = [*keep, *extra]
-        return _pruned(ctx, scene, list(dict.fromkeys(keep)))
+    # -- the two steps ----------------------------------------------------------
+
+    def _choose_rooms(
+        self, ctx: StageContext, scene: SceneGraph, goal: str, domain_knowledge: str, budget: int
+    ) -> list[str]:
+        """Step 1: the rooms that may hold what the goal needs (collapsed graph, in parts)."""
+
+        def render(rooms: list[Room], index: int, parts: int) -> list[Message]:
+            return self._rooms_prompt(_part(scene, rooms), goal, domain_knowledge, index, parts)
+
+        chosen: list[str] = []
+        groups = _split(scene.rooms, render, budget, what="rooms")
+        for k, (group, messages) in enumerate(groups, start=1):
+            names = [r.name for r in group]
+            ctx.note(
+                f"rooms part {k}/{len(groups)}: {len(names)} rooms, "
+                f"prompt of {_message_tokens(messages)} tokens"
+            )
+            answer = ctx.ask(messages, parse_item_list, checks=[_exist(names, "rooms shown")])
+            chosen.extend(n for n in answer if n not in chosen)
+        ctx.note(f"chose {len(chosen)} of {len(scene.rooms)} rooms: " + ", ".join(chosen[:20]))
+        return chosen
+
+    def _choose_items(
+        self,
+        ctx: StageContext,
+        scene: SceneGraph,
+        chosen: list[str],
+        goal: str,
+        domain_knowledge: str,
+        budget: int,
+    ) -> list[str]:
+        """Step 2: the relevant items of the chosen rooms (in parts that fit the budget)."""
+        wanted = set(chosen)
+        rooms = [r for r in scene.rooms if r.name in wanted]
+
+        def render(group: list[Room], index: int, parts: int) -> list[Message]:
+            return self._items_prompt(_part(scene, group), goal, domain_knowledge)
+
+        keep: list[str] = []
+        groups = _split(rooms, render, budget, what="items of the chosen rooms") if rooms else []
+        for k, (group, messages) in enumerate(groups, start=1):
+            shown = [it.name for r in group for it, _ in r.walk()]
+            ctx.note(
+                f"items part {k}/{len(groups)}: {len(shown)} items in {len(group)} rooms, "
+                f"prompt of {_message_tokens(messages)} tokens"
+            )
+            answer = ctx.ask(messages, parse_item_list, checks=[_exist(shown, "rooms shown")])
+            keep.extend(n for n in answer if n not in keep)
+        return keep
 
 
-class RelevancePruning(Stage):
+def _exist(known: list[str], where: str) -> Callable[[list[str]], list[CheckFailure]]:
+    """A check that every name of an answer is among ``known`` (with close-match hints)."""
+    known_set = set(known)
+
+    def check(names: list[str]) -> list[CheckFailure]:
+        unknown = [n for n in names if n not in known_set]
+        if not unknown:
+            return []
+        hints = []
+        for n in unknown:
+            close = difflib.get_close_matches(n, known, n=1)
+            hints.append(f"{n} (did you mean {close[0]}?)" if close else n)
+        what = "items" if where == "scene graph" else "names"
+        return [
+            CheckFailure(
+                Outcome.HALLUCINATED_OBJECT,
+                f"these {what} are not in the {where}: " + ", ".join(hints),
+            )
+        ]
+
+    return check
+
+
+def _message_tokens(messages: list[Message]) -> int:
+    """Tokens of a prompt's messages (their contents, with litellm's default tokenizer)."""
+    from delta.scene.prune import count_tokens
+
+    return sum(count_tokens(m.content) for m in messages)
+
+
+#: Prompts up to this many tokens fit any model: no need to look its context size up.
+_SMALLEST_CONTEXT = 4096
+
+
+def _context_size(ctx: StageContext) -> int | None:
+    """The input context size of the stage's model, when litellm knows the model."""
+    model = getattr(ctx.llm, "model", None)
+    if not isinstance(model, str) or not model or model.startswith("scripted"):
+        return None
+    try:
+        import litellm
+
+        info = litellm.get_model_info(model)
+    except Exception:  # an unknown model (or no litellm): no default budget
+        return None
+    size = info.get("max_input_tokens") or info.get("max_tokens")
+    return int(size) if isinstance(size, int) and size > 0 else None
+
+
+def _part(scene: SceneGraph, rooms: list[Room]) -> SceneGraph:
+    """A view of ``scene`` with only ``rooms`` (for a prompt; not validated)."""
+    names = {r.name for r in rooms}
+    agent = scene.agent if scene.agent is not None and scene.agent.position in names else None
+    return scene.model_copy(
+        update={
+            "rooms": rooms,
+            "agent": agent,
+            "humans": [h for h in scene.humans if h.position in names],
+            "warnings": [],
+        }
+    )
+
+
+def _split(
+    rooms: list[Room],
+    render: Callable[[list[Room], int, int], list[Message]],
+    budget: int,
+    *,
+    what: str,
+) -> list[tuple[list[Room], list[Message]]]:
+    """``rooms`` cut into consecutive groups whose prompts fit ``budget`` (with the prompts).
+
+    Starts from as many equal groups as the whole prompt's size asks for and
+    halves any group whose prompt is still too large; a single room whose
+    prompt does not fit is an error (raise the budget).
+    """
+    whole = _message_tokens(render(rooms, 1, 1))
+    empty = _message_tokens(render([], 1, 1))
+    room_for_scene = max(1, budget - empty)
+    parts = max(1, -(-(whole - empty) // room_for_scene))
+    size = max(1, -(-len(rooms) // parts))
+    todo = [rooms[i : i + size] for i in range(0, len(rooms), size)]
+    done: list[list[Room]] = []
+    while todo:
+        group = todo.pop(0)
+        if _message_tokens(render(group, 1, 1)) <= budget:
+            done.append(group)
+        elif len(group) == 1:
+            raise StageError(
+                f"the prompt showing the {what} of room {group[0].name!r} alone exceeds the "
+                f"prompt budget of {budget} tokens; raise the budget",
+                stage="scene_graph_pruning",
+                check=Outcome.LLM_ERROR.value,
+            )
+        else:
+            half = len(group) // 2
+            todo[:0] = [group[:half], group[half:]]
+    return [(g, render(g, k, len(done))) for k, g in enumerate(done, start=1)]
+
+
+def _connected(scene: SceneGraph, terminals: set[str]) -> list[str]:
+    from delta.scene.prune import connecting_rooms
+
+    return connecting_rooms(scene, terminals)
+
+
+class RelevancePruning(Stage[PruningOutput]):
     """Offline pruning: keep the items that can matter for the task's goal.
 
-    Compiles the full scene with the task's mapping, grounds it, and keeps
-    the items that are arguments of operators relevant to the goal by
-    backward relevance (plus items the agent holds).
+    Compiles the full scene with the task's mapping and keeps the items that
+    backward relevance over the domain's action schemas finds (plus items
+    the agent holds; see :func:`~delta.stages.relevance.relevant_objects`,
+    which grounds nothing: its work grows with what is relevant, not with
+    the building).  With ``rooms`` (the default) only the rooms that connect
+    what the task needs stay (:func:`~delta.scene.prune.connecting_rooms`):
+    the rooms of the kept items, the agent's room, rooms the goal or the
+    relevant actions name, and the rooms on simple paths between them.
     """
 
     name = "scene_graph_pruning"
+
+    def __init__(self, rooms: bool = True) -> None:
+        self.rooms = rooms
 
     def run(
         self, ctx: StageContext, *, scene: SceneGraph, domain: Domain, task: Any
     ) -> PruningOutput:
         """Relevance analysis, then prune."""
-        from delta.planning.grounding import ground
+        from delta.errors import DeltaError
         from delta.scene.compile import compile_problem
-        from delta.stages.relevance import relevance
+        from delta.scene.prune import connecting_rooms
+        from delta.stages.relevance import relevant_objects
 
         problem = compile_problem(scene, domain, task.goal, task.mapping)
+        names = scene.item_names()
         try:
-            gtask = ground(domain, problem)
-        except Exception as e:  # grounding is a library call; surface it as the stage's failure
+            rel = relevant_objects(domain, problem, names)
+        except DeltaError as e:  # a library call on the task; surface it as the stage's failure
             raise StageError(
-                f"cannot ground the full scene for relevance analysis: {e}",
+                f"cannot analyse the scene's relevance for the goal: {e}",
                 stage=self.name,
                 check=Outcome.UNSOLVABLE.value,
             ) from e
-        rel = relevance(gtask, focus=scene.item_names())
-        names = rel.objects(gtask)
-        keep = [n for n in scene.item_names() if n in names]
+        found = set(rel.objects)
+        keep = [n for n in names if n.lower() in found]
         if scene.agent is not None:
             keep += [h for h in scene.agent.holding if h not in keep]
-        return _pruned(ctx, scene, keep)
+        rooms: list[str] | None = None
+        if self.rooms:
+            by_lower = {r.name.lower(): r.name for r in scene.rooms}
+            terminals = {scene.locate(n).room for n in keep}
+            terminals.update(by_lower[a] for a in rel.anchors if a in by_lower)
+            if scene.agent is not None:
+                terminals.add(scene.agent.position)
+            rooms = connecting_rooms(scene, terminals)
+        how = "on the action schemas" if rel.lifted else "on the ground task"
+        ctx.note(
+            f"relevance {how}: {rel.operators} actions and {rel.facts} facts followed, "
+            f"{rel.work} bindings tried"
+        )
+        return _pruned(ctx, scene, keep, rooms=rooms)
