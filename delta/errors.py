@@ -18,16 +18,28 @@ Tree::
     │   ├── SceneGraphError         a scene file or SceneGraph is malformed
     │   ├── PlanFormatError         a plan file cannot be read
     │   ├── DatasetError            unknown scene/domain/task, or a task a scene cannot host
+    │   ├── CostRangeError          an action cost too large for the heuristic's exact arithmetic
     │   └── PromptError             a prompt template is malformed or misses a variable
     ├── PlanningError
     │   ├── GroundingError          the task cannot be grounded
     │   └── UnsupportedFeatureError the planner does not support a PDDL feature
     ├── LLMError
-    │   ├── LLMServiceError         the provider failed after retries (rate limit, timeout, ...)
+    │   ├── LLMServiceError         the provider failed (after retries where they help)
+    │   │   ├── LLMAuthenticationError  401/403 or no API key (never retried)
+    │   │   ├── LLMRateLimitError   429 on every try (Retry-After honoured)
+    │   │   ├── LLMTimeoutError     no answer within the per-request limit, on every try
+    │   │   │   └── LLMDeadlineError    the run's deadline was reached
+    │   │   ├── LLMConnectionError  the server cannot be reached (refused, DNS, reset)
+    │   │   ├── LLMServerError      5xx on every try
+    │   │   ├── LLMBadResponseError the answer is not a chat completion (not retried)
+    │   │   │   └── LLMEmptyAnswerError the model answered nothing
+    │   │   ├── LLMContextLengthError   the prompt exceeds the context window (not retried)
+    │   │   └── LLMRequestError     any other rejected request (bad model name, ...)
     │   ├── LLMConfigurationError   e.g. litellm missing, unknown backend
     │   └── ReplayMissError         a replayed run has no recorded answer for a request
     ├── StageError                  a pipeline stage failed its checks after repair
     ├── PipelineError               stages do not fit together, or a plug-in is malformed
+    │   └── PipelineWiringError     an input no earlier stage produces, a mismatched type (a TypeError)
     └── SandboxError                model-written code cannot be run: no OS isolation here
 """
 
@@ -37,19 +49,31 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 __all__ = [
+    "CostRangeError",
     "DatasetError",
     "DeltaError",
     "Diagnostic",
     "GroundingError",
     "InputError",
+    "LLMAuthenticationError",
+    "LLMBadResponseError",
     "LLMConfigurationError",
+    "LLMConnectionError",
+    "LLMContextLengthError",
+    "LLMDeadlineError",
+    "LLMEmptyAnswerError",
     "LLMError",
+    "LLMRateLimitError",
+    "LLMRequestError",
+    "LLMServerError",
     "LLMServiceError",
+    "LLMTimeoutError",
     "PDDLError",
     "PDDLJSONError",
     "PDDLSemanticError",
     "PDDLSyntaxError",
     "PipelineError",
+    "PipelineWiringError",
     "PlanFormatError",
     "PlanningError",
     "PromptError",
@@ -187,6 +211,10 @@ class DatasetError(InputError):
     """An unknown dataset entry, or a task that a scene cannot host."""
 
 
+class CostRangeError(InputError):
+    """An action cost is larger than the chosen heuristic computes exactly (names the action and value)."""
+
+
 class PromptError(InputError):
     """A prompt template cannot be found, parsed or rendered (e.g. an undefined variable)."""
 
@@ -208,7 +236,13 @@ class LLMError(DeltaError):
 
 
 class LLMServiceError(LLMError):
-    """The LLM provider failed after all retries (rate limit, time-out, connection, ...)."""
+    """The LLM provider failed (after all retries, for the failures that retrying can cure).
+
+    The message is one line naming the model and the URL.  ``attempts`` is
+    the number of requests sent (``0`` when none could be), ``status`` the
+    last HTTP status (``None`` without one), ``cause_type`` the name of the
+    provider library's exception.  The subclasses say which failure it was.
+    """
 
     def __init__(
         self,
@@ -217,11 +251,55 @@ class LLMServiceError(LLMError):
         model: str | None = None,
         attempts: int = 1,
         cause_type: str | None = None,
+        url: str | None = None,
+        status: int | None = None,
     ):
         super().__init__(message)
         self.model = model
         self.attempts = attempts
         self.cause_type = cause_type
+        self.url = url
+        self.status = status
+
+
+class LLMAuthenticationError(LLMServiceError):
+    """The provider refused the credentials (HTTP 401 or 403), or there is no API key; not retried."""
+
+
+class LLMRateLimitError(LLMServiceError):
+    """The provider kept answering HTTP 429 (its ``Retry-After`` was honoured between tries)."""
+
+
+class LLMTimeoutError(LLMServiceError):
+    """No answer within the per-request time limit, on every try."""
+
+
+class LLMDeadlineError(LLMTimeoutError):
+    """The run's deadline was reached before the LLM answered (no further request is sent)."""
+
+
+class LLMConnectionError(LLMServiceError):
+    """The server cannot be reached: connection refused, unknown host, connection reset."""
+
+
+class LLMServerError(LLMServiceError):
+    """The provider kept failing on its side (HTTP 5xx)."""
+
+
+class LLMBadResponseError(LLMServiceError):
+    """The provider's answer is not a chat completion (e.g. not JSON); not retried."""
+
+
+class LLMEmptyAnswerError(LLMBadResponseError):
+    """The model answered with no text; not retried."""
+
+
+class LLMContextLengthError(LLMServiceError):
+    """The prompt is longer than the model's context window; not retried."""
+
+
+class LLMRequestError(LLMServiceError):
+    """The provider rejected the request for another reason (unknown model, bad parameter); not retried."""
 
 
 class LLMConfigurationError(LLMError):
@@ -229,12 +307,24 @@ class LLMConfigurationError(LLMError):
 
 
 class ReplayMissError(LLMError):
-    """A :class:`~delta.llm.ReplayBackend` has no recorded answer for a request."""
+    """A :class:`~delta.llm.ReplayBackend` has no recorded answer for a request.
 
-    def __init__(self, message: str, *, stage: str | None = None, key: str | None = None):
+    ``stage`` and ``call`` (1-based, in the order of the run) name the call;
+    the message says how it differs from the recording.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        stage: str | None = None,
+        key: str | None = None,
+        call: int | None = None,
+    ):
         super().__init__(message)
         self.stage = stage
         self.key = key
+        self.call = call
 
 
 class StageError(DeltaError):
@@ -266,6 +356,12 @@ class StageError(DeltaError):
 
 class PipelineError(DeltaError):
     """Stages that do not fit together, or a plug-in (stage, planner) that is malformed."""
+
+
+class PipelineWiringError(PipelineError, TypeError):
+    """The stages of a pipeline do not fit: an input that no earlier stage produces, or a type
+    that does not match.  Raised when the pipeline is built (or run), before any LLM call; it is
+    also a :class:`TypeError`."""
 
 
 class SandboxError(DeltaError):

@@ -97,17 +97,19 @@ def test_json_output(capsys: pytest.CaptureFixture[str]) -> None:
     assert "undecomposed" not in d
 
 
-def test_compare_undecomposed_reports_a_timeout(capsys: pytest.CaptureFixture[str]) -> None:
+def test_compare_undecomposed_falls_back_to_anytime_search(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     # The undecomposed pc task needs over a million expansions: no machine solves it
-    # in 0.5 s (undecomposed cleaning needs 30,000 and a fast machine would).
+    # optimally in 0.5 s, so the baseline's anytime search gives a plan instead.
     argv = ("--scene", "cloverdale", "--task", "pc", "--compare-undecomposed")
     code, d = _json(capsys, *argv, "--time-limit", "0.5")
     assert code == 0  # the decomposed plan is what counts
     und = d["undecomposed"]
-    assert und["status"] == "planner_timeout" and und["plan"] is None
-    assert und["time_limit"] == 0.5 and und["seconds"] < 3
+    assert und["status"] == "success" and und["plan"] and und["valid"]
+    assert und["time_limit"] == 0.5 and und["seconds"] < 10
     code, out, _ = _run(capsys, *argv, "--time-limit", "0.5")
-    assert "not decomposed: no plan, time limit of 0.5 s reached" in out
+    assert "not decomposed:" in out and "no plan" not in out
 
 
 def test_compare_undecomposed_finds_the_optimum(capsys: pytest.CaptureFixture[str]) -> None:
@@ -212,12 +214,12 @@ def test_no_valid_plan_exits_1_naming_stage_and_check(
 def test_llm_service_error_exits_3(
     capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import delta.llm
+    import delta.llm.config
 
     def fake_backend(model: str, **kw: Any) -> ScriptedBackend:
         return ScriptedBackend([LLMServiceError(f"{model}: RateLimitError after 5 attempt(s)")])
 
-    monkeypatch.setattr(delta.llm, "LiteLLMBackend", fake_backend)
+    monkeypatch.setattr(delta.llm.config, "LiteLLMBackend", fake_backend)
     code, d = _json(capsys, "--scene", "ashgrove", "--task", "laundry", "--model", "openai/x")
     assert code == 3
     assert d["status"] == "llm_error" and d["failed_stage"] == "domain_generation"

@@ -8,11 +8,19 @@ paper's five LLM stages (any litellm model string, or
 ``scripted:ANSWERS.json`` for recorded answers: a JSON list in call order or
 an object from stage name to answer(s)).
 
-Each stage is printed as it finishes, then the plan, its length, planning
-time and expanded nodes; ``--compare-undecomposed`` also plans the same
-problem without decomposition under the same time limit.  ``--json`` prints
-one object instead.  Exit codes: 0 a valid plan, 1 no valid plan (the output
-names the failed stage and check), 2 bad input, 3 an LLM service error.
+The LLM flags (``--api-base``, ``--api-key-env``, ``--temperature``,
+``--max-tokens``, ``--llm-timeout``, ``--max-retries``, ``--deadline``) say
+how the model is called.  ``--out DIR`` writes the run directory, whose
+``transcript.jsonl`` holds every LLM call; ``--replay DIR`` answers every
+call of a new run from it, offline, with the recorded model and parameters.
+
+Each stage is printed as it finishes (with its LLM calls, tokens and cost),
+then the plan, its length, planning time and expanded nodes;
+``--compare-undecomposed`` also plans the same problem without
+decomposition under the same time limit.  ``--json`` prints one object
+instead.  Exit codes: 0 a valid plan, 1 no valid plan (the output names the
+failed stage and check), 2 bad input, 3 an LLM error (one line on standard
+error naming the model, the URL and the stage).
 """
 
 from __future__ import annotations
@@ -24,7 +32,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from delta.errors import DatasetError, Diagnostic
+from delta.commands._llm_options import (
+    TRANSPORT_FLAGS,
+    add_llm_arguments,
+    check_llm_values,
+    given_llm_flags,
+    llm_config,
+)
+from delta.errors import DatasetError, Diagnostic, InputError, LLMConfigurationError
 from delta.outcomes import Outcome
 
 EXIT_OK = 0
@@ -76,6 +91,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="K",
         help="times a failed LLM answer is sent back for repair (default 2)",
     )
+    parser.add_argument(
+        "--prompt-budget",
+        type=int,
+        default=None,
+        metavar="TOKENS",
+        help="largest prompt of the scene-graph pruning stage; a scene over it is pruned rooms "
+        "first, then the items of the chosen rooms (default: the model's context size)",
+    )
+    add_llm_arguments(parser, replay=True)
 
 
 def _is_path(value: str) -> bool:
@@ -148,7 +172,7 @@ def _scripted_backend(path: str) -> Any:
     return ScriptedBackend(data, model=f"scripted:{file.name}")
 
 
-def _pipeline(args: argparse.Namespace) -> Any:
+def _pipeline(args: argparse.Namespace, deadline: Any) -> Any:
     from delta.pipeline import Pipeline
 
     if args.repair_attempts < 0:
@@ -167,20 +191,115 @@ def _pipeline(args: argparse.Namespace) -> Any:
                 Diagnostic("--time-limit must be > 0", text=str(args.time_limit), expected="> 0")
             ]
         )
-    if args.model is None:
+    budget = getattr(args, "prompt_budget", None)
+    if budget is not None and budget < 1:
+        raise DatasetError(
+            diagnostics=[
+                Diagnostic("--prompt-budget must be >= 1", text=str(budget), expected=">= 1")
+            ]
+        )
+    backend = _backend(args, deadline)
+    if backend is None:
+        if budget is not None:
+            import warnings
+
+            from delta.llm import LLMWarning
+
+            warnings.warn(
+                "--prompt-budget ignored: the offline pipeline sends no prompts",
+                LLMWarning,
+                stacklevel=2,
+            )
         if args.data is not None:
             # the release's own problem and sub-goals, ordered and improved (Table III's plans)
             return Pipeline.reference(time_limit=args.time_limit)
         return Pipeline.offline(time_limit=args.time_limit)
-    model: str = args.model
-    if model.startswith("scripted:"):
-        backend = _scripted_backend(model[len("scripted:") :])
-        return Pipeline.delta(
-            llm=backend, repair_attempts=args.repair_attempts, time_limit=args.time_limit
-        )
-    return Pipeline.delta(
-        model=model, repair_attempts=args.repair_attempts, time_limit=args.time_limit
+    pipeline = Pipeline.delta(
+        llm=backend, repair_attempts=args.repair_attempts, time_limit=args.time_limit
     )
+    if budget is not None:
+        from delta.stages import SceneGraphPruning
+
+        pipeline = pipeline.replace("scene_graph_pruning", SceneGraphPruning(prompt_budget=budget))
+    return pipeline
+
+
+def _backend(args: argparse.Namespace, deadline: Any) -> Any:
+    """The LLM backend the flags ask for (``None``: the offline pipeline)."""
+    if args.replay is not None:
+        return _replay_backend(args)
+    model: str | None = args.model
+    if model is None:
+        llm_config(args, model=None, deadline_used=True)  # warns about flags without effect
+        return None
+    if model.startswith("scripted:"):
+        llm_config(args, model=model, litellm=False, deadline_used=True)
+        return _scripted_backend(model[len("scripted:") :])
+    config = llm_config(args, model=model)
+    assert config is not None
+    return config.backend(deadline=deadline)
+
+
+def _replay_backend(args: argparse.Namespace) -> Any:
+    """A backend answering from the transcript in ``--replay DIR`` (model and options from it)."""
+    from delta.llm import ReplayBackend
+    from delta.llm.transcript import transcript_path
+
+    file = transcript_path(args.replay)
+    expected = "a run directory written by delta run --out DIR (with --model)"
+    if not file.is_file():
+        raise InputError(
+            diagnostics=[
+                Diagnostic("--replay: no transcript to replay", file=str(file), expected=expected)
+            ]
+        )
+    if args.out is not None and Path(args.out).resolve() == file.parent.resolve():
+        raise InputError(
+            diagnostics=[
+                Diagnostic(
+                    "--out must differ from --replay (the run would overwrite its recording)",
+                    text=args.out,
+                    expected="another directory",
+                )
+            ]
+        )
+    try:
+        backend = ReplayBackend.from_recording(file)
+    except LLMConfigurationError as e:
+        raise InputError(
+            diagnostics=[Diagnostic(str(e), file=str(file), expected=expected)]
+        ) from None
+    recorded = backend.defaults
+    for flag, value, key in (
+        ("--model", args.model, None),
+        ("--temperature", args.temperature, "temperature"),
+        ("--max-tokens", args.max_tokens, "max_tokens"),
+    ):
+        if value is None:
+            continue
+        was = backend.model if key is None else recorded.get(key)
+        if value != was:
+            raise InputError(
+                diagnostics=[
+                    Diagnostic(
+                        f"{flag} {value} differs from the recording ({was if was is not None else 'not set'})",
+                        file=str(file),
+                        expected=f"no {flag} with --replay (the recording's is used)",
+                    )
+                ]
+            )
+    ignored = [f for f in given_llm_flags(args) if f in TRANSPORT_FLAGS]
+    if ignored:
+        import warnings
+
+        from delta.llm import LLMWarning
+
+        warnings.warn(
+            f"{', '.join(ignored)} ignored with --replay: no request is sent",
+            LLMWarning,
+            stacklevel=2,
+        )
+    return backend
 
 
 def _undecomposed(result: Any, time_limit: float | None) -> dict[str, Any]:
@@ -254,15 +373,25 @@ def _stage_dict(rec: Any) -> dict[str, Any]:
         "error": rec.error,
         "llm_calls": len(rec.llm_calls),
         "attempts": len(rec.attempts),
+        "prompt_tokens": rec.prompt_tokens,
+        "completion_tokens": rec.completion_tokens,
         "tokens": rec.tokens,
+        "cost": rec.cost,
         "events": rec.events,
     }
+
+
+def _usage(calls: int, prompt: int, completion: int, cost: float | None) -> str:
+    text = f"{calls} LLM call(s), {prompt + completion} tokens ({prompt} in, {completion} out)"
+    return text + (f", ${cost:.4f}" if cost is not None else ", cost unknown")
 
 
 def _print_stage(rec: Any) -> None:
     line = f"[{rec.status:>7}] {rec.name:<24} {rec.stage_class:<22} {rec.seconds:7.2f} s"
     if rec.llm_calls:
-        line += f"  {len(rec.llm_calls)} LLM call(s), {rec.tokens} tokens"
+        line += "  " + _usage(
+            len(rec.llm_calls), rec.prompt_tokens, rec.completion_tokens, rec.cost
+        )
     print(line, flush=True)
     for event in rec.events:
         print(f"          {event}", flush=True)
@@ -294,29 +423,56 @@ def _metrics_line(summary: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Load, run, print; see the module docstring for the exit codes."""
+    from delta.llm import Deadline
+
+    check_llm_values(args)
+    deadline = Deadline(args.deadline) if args.deadline is not None else None  # the whole run
     inst = _load_instance(args)
-    pipeline = _pipeline(args)
-    mode = "offline" if args.model is None else f"model {args.model}"
+    pipeline = _pipeline(args, deadline)
+    llm = pipeline.llm
+    if args.replay is not None:
+        mode = f"replay of {args.replay}, model {getattr(llm, 'model', '?')}"
+    elif args.model is None:
+        mode = "offline"
+    else:
+        url = getattr(llm, "url", None)
+        mode = f"model {args.model}" + (f" at {url}" if url else "")
     release = args.data is not None
+    uses_llm = llm is not None
     scene_name = inst.scene_name if release else inst.scene.name
-    if release and args.model is not None and inst.scene is None:
+    if release and uses_llm and inst.scene is None:
         inst.require_scene()  # the LLM stages need the scene graph: exit 2 naming the file
     if not args.json:
         print(f"delta run: task {inst.task.name} on scene {scene_name} ({mode})", flush=True)
         print(f"goal: {inst.goal_nl}", flush=True)
         if release:
-            print(_problem_line(inst, args.model is not None), flush=True)
+            print(_problem_line(inst, uses_llm), flush=True)
     result = pipeline.run(
         task=inst,
         run_dir=args.out,
         on_stage=None if args.json else _print_stage,
+        deadline=deadline,
     )
     summary = _summary(result)
-    summary["stages"] = [_stage_dict(r) for r in result.trace.stages]
+    trace = result.trace
+    summary["stages"] = [_stage_dict(r) for r in trace.stages]
     summary["run_dir"] = str(result.run_dir) if result.run_dir is not None else None
-    summary["tokens"] = result.trace.tokens
+    summary["llm_calls"] = len(trace.llm_calls)
+    summary["prompt_tokens"] = trace.prompt_tokens
+    summary["completion_tokens"] = trace.completion_tokens
+    summary["tokens"] = trace.tokens
+    summary["llm_cost"] = trace.cost
+    summary["llm"] = (
+        {
+            "model": getattr(llm, "model", None),
+            "url": getattr(llm, "url", None),
+            "replay": args.replay,
+        }
+        if uses_llm
+        else None
+    )
     if release:
-        summary.update(_release_summary(inst, result, llm=args.model is not None))
+        summary.update(_release_summary(inst, result, llm=uses_llm))
     if args.compare_undecomposed:
         summary["undecomposed"] = _undecomposed(result, args.time_limit)
     if args.json:
@@ -326,6 +482,8 @@ def run(args: argparse.Namespace) -> int:
         if release:
             _print_release(summary)
     if result.outcome is Outcome.LLM_ERROR:
+        # one line: the error names the model, the URL and what failed
+        print(f"delta: LLM error in stage {result.failed_stage}: {result.error}", file=sys.stderr)
         return EXIT_LLM
     return EXIT_OK if result.ok and result.valid else EXIT_NO_PLAN
 
@@ -362,6 +520,7 @@ def _release_summary(inst: Any, result: Any, *, llm: bool) -> dict[str, Any]:
     out["chain_expanded"] = get("chain_expanded")
     out["search_expanded"] = get("search_expanded")
     out["improve_expanded"] = get("improve_expanded")
+    out["search_complete"] = get("search_complete")
     out["order"] = [k + 1 for k in (get("order") or [])]
     out["notes"] = list(get("notes") or []) + list(inst.notes)
     if llm and result.plan is not None:
@@ -404,7 +563,15 @@ def _print_text(summary: dict[str, Any]) -> None:
     print()
     _print_plan(summary, "plan")
     print(f"decomposed ({len(summary['subgoals'])} sub-goals): {_metrics_line(summary)}")
-    if summary["failed_stage"] is not None:
+    if summary["llm_calls"]:
+        usage = _usage(
+            summary["llm_calls"],
+            summary["prompt_tokens"],
+            summary["completion_tokens"],
+            summary["llm_cost"],
+        )
+        print(f"total: {usage}")
+    if summary["failed_stage"] is not None and summary["status"] != Outcome.LLM_ERROR.value:
         print(
             f"failed: stage {summary['failed_stage']}, check {summary['check']}: "
             f"{summary['error']}",

@@ -88,6 +88,8 @@ class Table3Row:
     chain_expanded: int | None = None
     search_expanded: int | None = None
     improve_expanded: int | None = None
+    search_complete: bool | None = None
+    """Whether the order search tried every order (``None`` where it did not run)."""
     chain_time_s: float | None = None
     paper: dict[str, float | int] | None = None
     notes: list[str] = field(default_factory=list)
@@ -127,9 +129,12 @@ class Table3:
     provenance: dict[str, Any] = field(default_factory=dict)
 
     def totals(self) -> dict[str, Any]:
-        """Overall node and time reduction over the pairs where both (a) and (b) ran.
+        """Counts, and the overall node and time reduction over the pairs where both (a)
+        and (b) ran.
 
-        ``lower_bound`` is true when some undecomposed search hit the time
+        ``within_bound`` counts the plans no longer than the paper's DELTA length,
+        or than GT where the paper has no figure (laundry); ``at_gt`` those of GT
+        length.  ``lower_bound`` is true when some undecomposed search hit the time
         limit (its expansions and seconds so far are counted, so the true
         reduction is larger).
         """
@@ -151,7 +156,7 @@ class Table3:
             "planned": len(ok),
             "valid": sum(1 for r in ok if r.valid),
             "at_gt": sum(1 for r in ok if r.gt_length is not None and r.length == r.gt_length),
-            "within_paper": sum(
+            "within_bound": sum(
                 1
                 for r in ok
                 if r.length is not None
@@ -357,6 +362,7 @@ def _row_for(
     row.chain_expanded = get("chain_expanded")
     row.search_expanded = get("search_expanded")
     row.improve_expanded = get("improve_expanded")
+    row.search_complete = get("search_complete")
     given = get("given_cost")
     row.given_length = int(given) if given is not None else None
     row.order = [k + 1 for k in (get("order") or [])]
@@ -383,14 +389,20 @@ def _row_for(
 
 
 def _above_gt(row: Table3Row, get: Any) -> str:
-    notes = " ".join(get("notes") or [])
     why = [f"{row.length} steps against GT {row.gt_length}"]
-    if "within the budget" in notes or "budget" in notes:
-        why.append("the order search ran out of its node budget before trying every order")
+    complete = get("search_complete")
+    if complete is None:
+        why.append("the order search did not run")
+    elif complete:
+        why.append("the order search tried every order: no chain of optimal sub-plans is shorter")
     else:
-        why.append("no order of chained optimal sub-plans is shorter")
-    if "no window got shorter" in notes:
-        why.append("and no window of 2-3 consecutive sub-plans could be re-planned shorter")
+        why.append(
+            f"the order search did not try every order ({get('search_skipped')} trial "
+            "sub-plans stopped at their node budget)"
+        )
+    notes = " ".join(get("notes") or [])
+    if "plan improvement: no window got shorter" in notes:
+        why.append("no window of 2-3 consecutive sub-plans could be re-planned shorter")
     return "; ".join(why)
 
 

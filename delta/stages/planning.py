@@ -108,6 +108,10 @@ class PlanningOutput:
     """Expanded nodes of the order search's trial sub-plans."""
     improve_expanded: int = 0
     """Expanded nodes of the plan improvement's windows."""
+    search_complete: bool | None = None
+    """Whether the order search tried every order (``None``: it did not run); when false,
+    :attr:`search_skipped` trial sub-plans stopped at their node budget."""
+    search_skipped: int = 0
     optimise_seconds: float = 0.0
     """Seconds of the order search and the plan improvement (part of :attr:`planning_time`)."""
     notes: list[str] = field(default_factory=list)
@@ -139,7 +143,7 @@ def _goal_text(g: Formula) -> str:
     return formula_to_pddl(g)
 
 
-class AutoregressivePlanning(Stage):
+class AutoregressivePlanning(Stage[PlanningOutput]):
     """Solve the sub-goals one after the other from where the last plan ended.
 
     ``planner`` defaults to the pipeline's planner, else the native A* with
@@ -153,7 +157,12 @@ class AutoregressivePlanning(Stage):
     last two means the defaults of :mod:`delta.planning.chain`, raised to
     four times the largest sub-problem of the given chain.  They use the
     native planner on the full task, grounded once; the order search always
-    accumulates.
+    accumulates.  ``anytime`` is what happens when the native optimal search
+    of a sub-problem runs out of time: anytime search (a first plan fast,
+    improved until a second ``time_limit``; see
+    :class:`~delta.planning.planner.NativePlanner`) returns a plan, not
+    proven optimal.  ``None`` (the default) does so for a chain of one
+    sub-goal, i.e. the undecomposed baseline.
     """
 
     name = "autoregressive_planning"
@@ -171,8 +180,10 @@ class AutoregressivePlanning(Stage):
         trial_budget: int | None = None,
         improve_budget: int = IMPROVE_BUDGET,
         window_budget: int | None = None,
+        anytime: bool | None = None,
     ) -> None:
         self.planner = planner
+        self.anytime = anytime
         self.time_limit = time_limit
         self.on_failure = on_failure
         self.accumulate = accumulate
@@ -193,6 +204,7 @@ class AutoregressivePlanning(Stage):
         planner: Planner = self.planner or ctx.planner or NativePlanner()
         accumulate = subgoals.accumulate if self.accumulate is None else self.accumulate
         goals: list[Formula] = [sg.goal for sg in subgoals]
+        self._anytime_now = len(goals) == 1 if self.anytime is None else self.anytime
         labels: list[str] = [sg.nl or _goal_text(sg.goal) for sg in subgoals]
         states: list[frozenset[Atom]] = [frozenset(problem.init)]
         out = PlanningOutput(plan=Plan((), 0), validation=_not_run())
@@ -281,6 +293,17 @@ class AutoregressivePlanning(Stage):
         sub = problem_from_state(problem, state, goal=goal, name=f"{problem.name}-sub{index}")
         t0 = time.perf_counter()
         result = planner.solve(domain, sub, time_limit=self.time_limit)
+        if (
+            result.status is PlanStatus.TIMEOUT
+            and getattr(self, "_anytime_now", False)
+            and isinstance(planner, NativePlanner)
+            and not planner.anytime
+        ):
+            ctx.note(f"sub-problem {index}: optimal search ran out of time; anytime search")
+            anytime = NativePlanner(
+                planner.search, planner.heuristic, node_limit=planner.node_limit, anytime=True
+            )
+            result = anytime.solve(domain, sub, time_limit=self.time_limit)
         seconds = time.perf_counter() - t0
         out.subproblems.append(sub)
         out.planning_time += result.times.total or seconds
@@ -372,12 +395,22 @@ class AutoregressivePlanning(Stage):
             )
             out.search_expanded = found.expanded
             out.expanded += found.expanded
+            out.search_complete = found.complete
+            out.search_skipped = found.skipped
+            cut = (
+                ""
+                if found.complete
+                else f"; {found.skipped} trial sub-plans stopped at their budget of "
+                f"{trial_budget} nodes, so not every order was tried"
+            )
+            if found.note and "node budget" in found.note:
+                cut += f"; {found.note}"
             if found.cost < incumbent:
                 order = [distinct[j] for j in found.order]
                 out.notes.append(
                     f"order search: cost {_num(found.cost)} instead of {_num(incumbent)}, "
                     f"sub-goals in the order {', '.join(str(k + 1) for k in order)} "
-                    f"({found.trials} trial sub-plans, {found.expanded} expanded)"
+                    f"({found.trials} trial sub-plans, {found.expanded} expanded{cut})"
                 )
                 segments = []
                 kept: list[Formula] = []
@@ -392,9 +425,8 @@ class AutoregressivePlanning(Stage):
             else:
                 out.notes.append(
                     "order search: no order is cheaper"
-                    + ("" if found.complete else " within the budget")
-                    + f" ({found.trials} trial sub-plans, {found.expanded} expanded"
-                    + (f"; {found.note}" if found.note else "")
+                    + f" ({found.trials} trial sub-plans, {found.expanded} expanded{cut}"
+                    + (f"; {found.note}" if found.note and "node budget" not in found.note else "")
                     + ")"
                 )
             ctx.note(out.notes[-1])

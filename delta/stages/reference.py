@@ -25,7 +25,7 @@ from delta.stages.problem import ProblemOutput
 __all__ = ["TaskDecomposition", "TaskProblem"]
 
 
-class TaskProblem(Stage):
+class TaskProblem(Stage[ProblemOutput]):
     """The task's own PDDL problem (the authors' where the release has it)."""
 
     name = "problem_generation"
@@ -53,7 +53,7 @@ class TaskProblem(Stage):
         return ProblemOutput(found)
 
 
-class TaskDecomposition(Stage):
+class TaskDecomposition(Stage[DecompositionOutput]):
     """The task's reference sub-goals, checked against the problem's objects."""
 
     name = "goal_decomposition"
