@@ -434,6 +434,14 @@ def _run(
             as_root=as_root,
         )
         cmd = launcher.command(spec) if launcher.isolating else _plain(executable, spec)
+        tie = _parent_death_prefix()
+        if tie:
+            cmd = [*tie, *cmd]
+        else:
+            notes.append(
+                "no setpriv --pdeathsig here: if this process is killed, the sandbox "
+                "ends at its own time limit"
+            )
         pass_fds = [result_w, req_fd, *(cgroup.procs_fds if cgroup else [])]
         if src_fd >= 0:
             pass_fds.append(src_fd)
@@ -495,6 +503,36 @@ def _run(
                 os.close(fd)
         if base is not None:
             shutil.rmtree(base, ignore_errors=True)
+
+
+_PDEATHSIG: list[list[str]] = []
+
+
+def _parent_death_prefix() -> list[str]:
+    """``setpriv --pdeathsig KILL --`` (util-linux) when it works here, else ``[]``.
+
+    The launcher process then gets SIGKILL when the process that started it
+    dies, even by SIGKILL: bubblewrap (``--die-with-parent``) and ``unshare``
+    (``--kill-child``) pass that on to the sandbox's process 1, whose end
+    kills every process of its pid namespace.  Probed once per process.
+    """
+    if not _PDEATHSIG:
+        exe = shutil.which("setpriv")
+        prefix: list[str] = []
+        if exe:
+            try:
+                probe = subprocess.run(
+                    [exe, "--pdeathsig", "KILL", "--", "/bin/true"],
+                    stdin=subprocess.DEVNULL,
+                    capture_output=True,
+                    timeout=10,
+                )
+                if probe.returncode == 0:
+                    prefix = [exe, "--pdeathsig", "KILL", "--"]
+            except (OSError, subprocess.SubprocessError):
+                pass
+        _PDEATHSIG.append(prefix)
+    return list(_PDEATHSIG[0])
 
 
 def _plain(executable: str, spec: LaunchSpec) -> list[str]:
