@@ -21,8 +21,9 @@ a loaded machine inflates less than the wall times.
 Usage (from the repository root)::
 
     .venv/bin/python benchmarks/building.py [--rooms 10 100 300 1000] [--tasks pc cleaning]
-        [--timeout 900] [--json out.json]
+        [--timeout 900] [--json out.json] [--markdown page.md]
     .venv/bin/python benchmarks/building.py --table out.json   # table only
+    .venv/bin/python benchmarks/building.py --markdown docs/building-benchmarks.md
 """
 
 from __future__ import annotations
@@ -201,6 +202,74 @@ def table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+#: The targets: (task, rooms) -> (most seconds for the whole run, most peak MB).
+TARGETS: dict[tuple[str, int], tuple[float, float | None]] = {
+    ("pc", 1000): (10.0, 1024.0),
+    ("cleaning", 100): (30.0, None),
+    ("cleaning", 1000): (120.0, 2048.0),
+}
+#: time(1,000 rooms) / time(100 rooms) at most this, for the pc task.
+PC_RATIO = 15.0
+
+
+def verdicts(rows: list[dict[str, Any]]) -> list[str]:
+    """One line per target: the figure measured and whether it is met."""
+    by = {(r["task"], r.get("rooms")): r for r in rows}
+    out: list[str] = []
+    for (task, rooms), (secs, mb) in TARGETS.items():
+        r = by.get((task, rooms))
+        want = f"<= {secs:g} s" + (f" and <= {mb:g} MB" if mb is not None else "")
+        if r is None:
+            out.append(f"- {task}, {rooms} rooms, {want}: not measured in this run")
+        elif r.get("run") is None:
+            out.append(f"- {task}, {rooms} rooms, {want}: not met ({r.get('error')})")
+        else:
+            ok = r["run"] <= secs and (mb is None or r["peak_mb"] <= mb) and bool(r.get("valid"))
+            out.append(
+                f"- {task}, {rooms} rooms, {want}: {'met' if ok else 'not met'} "
+                f"({r['run']:.2f} s, {r['peak_mb']:.0f} MB, plan {r.get('length')})"
+            )
+    small, big = by.get(("pc", 100)), by.get(("pc", 1000))
+    if small and big and small.get("run") and big.get("run"):
+        ratio = big["run"] / small["run"]
+        met = "met" if ratio <= PC_RATIO else "not met"
+        out.append(
+            f"- pc, time(1,000 rooms) / time(100 rooms) <= {PC_RATIO:g}: {met} ({ratio:.1f})"
+        )
+    return out
+
+
+def page(rows: list[dict[str, Any]], command: str) -> str:
+    """The Markdown page of a run: how it was made, the table and the targets."""
+    import platform
+
+    return "\n".join(
+        [
+            "# Building-scale benchmark",
+            "",
+            "This page is written by `benchmarks/building.py` (do not edit it by hand):",
+            "",
+            "```console",
+            f"$ {command}",
+            "```",
+            "",
+            f"Python {platform.python_version()} on {platform.platform()}, "
+            f"{os.cpu_count()} cores. Each (task, size) runs offline in a fresh process "
+            "(see the script's docstring); times are seconds of wall-clock time, "
+            "`x100` is the run time over the 100-room run's, `expanded (trials)` the "
+            "planner's expanded nodes and those of the decomposition's trial sub-plans. "
+            "How the buildings are made: [scene.md](scene.md#buildings).",
+            "",
+            table(rows),
+            "",
+            "Targets:",
+            "",
+            *verdicts(rows),
+            "",
+        ]
+    )
+
+
 def main(argv: list[str]) -> int:
     """Measure (or print a saved table)."""
     if argv[:1] == ["--child"]:
@@ -212,6 +281,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per run (default 900)")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
     ap.add_argument("--table", type=Path, default=None, help="print the table of a saved run")
+    ap.add_argument(
+        "--markdown", type=Path, default=None, help="also write the page of the run here"
+    )
     args = ap.parse_args(argv)
     if args.table is not None:
         rows = json.loads(args.table.read_text(encoding="utf-8"))
@@ -222,6 +294,10 @@ def main(argv: list[str]) -> int:
         if args.json is not None:
             args.json.write_text(json.dumps(rows, indent=1), encoding="utf-8")
     print(table(rows))
+    print("\n".join(verdicts(rows)))
+    if args.markdown is not None:
+        command = "python benchmarks/building.py " + " ".join(argv)
+        args.markdown.write_text(page(rows, command), encoding="utf-8")
     return 0
 
 
