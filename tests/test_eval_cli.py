@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from eval_processes import kill_and_check_no_orphans, run, start, wait_for
 
 from delta.cli import main
 from delta.evaluation.runner import METHODS
@@ -109,30 +108,24 @@ def test_ray_address_needs_the_ray_executor(
 def test_sigkill_mid_run_then_resume_gives_one_record_per_trial(tmp_path: Path) -> None:
     out = tmp_path / "k"
     trials = 10
-    cmd = [sys.executable, "-m", "delta", "eval", "--methods", "llm-as-planner,delta",
-           "--domains", "laundry", "--scenes", "ashgrove", "--trials", str(trials),
-           "--out", str(out), "--optimal-time-limit", "0", "--no-report",
-           "--budget-expansions", "3000"]  # fmt: skip
-    env = {**os.environ, "LITELLM_LOCAL_MODEL_COST_MAP": "True"}
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)  # fmt: skip
-    results = out / "results.jsonl"
-    deadline = time.monotonic() + 60
+    held = trials + 2  # killed after the 12th of 20 records (the run pauses there)
+    args = ["eval", "--methods", "llm-as-planner,delta", "--domains", "laundry",
+            "--scenes", "ashgrove", "--trials", str(trials), "--out", str(out),
+            "--optimal-time-limit", "0", "--no-report", "--budget-expansions", "3000"]  # fmt: skip
+    log = tmp_path / "first.log"
+    proc = start(args, log=log, DELTA_EVAL_HOLD=f"record:{held}")
     try:
-        while time.monotonic() < deadline:
-            if results.exists() and results.read_text().count("\n") >= trials + 2:
-                break
-            if proc.poll() is not None:
-                break
-            time.sleep(0.05)
+        wait_for(out / ".hold", proc, log)
         assert proc.poll() is None, "the run ended before it could be killed"
-        proc.send_signal(signal.SIGKILL)
+        kill_and_check_no_orphans(proc)
     finally:
-        proc.wait(timeout=30)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+    results = out / "results.jsonl"
     killed = results.read_text().count("\n")
-    assert 0 < killed < 2 * trials
-    done = subprocess.run([*cmd, "--resume"], cwd=ROOT, env=env, capture_output=True, text=True,
-                          timeout=120)  # fmt: skip
+    assert killed == held
+    done = run([*args, "--resume"], timeout=300)
     assert done.returncode == 0, done.stderr
     recs = [json.loads(x) for x in results.read_text().splitlines() if x.strip()]
     keys = [(r["method"], r["domain"], r["scene"], r["trial"]) for r in recs]

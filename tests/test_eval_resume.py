@@ -178,5 +178,6 @@ def test_a_loaded_machine_gives_the_same_records(tmp_path: Path) -> None:
     a, b = by_key(tmp_path / "idle"), by_key(tmp_path / "loaded")
     assert len(a) == 8 and a == b
     assert {r["outcome"] for r in idle.records} >= {"success", "planner_timeout"}
-    # the timings did differ: they are measured, not part of the comparison
-    assert [r["seconds"] for r in idle.records] != [r["seconds"] for r in loaded.records]
+    # the timings are measured, not part of the comparison (they are not compared at all:
+    # whether two measurements differ says nothing about the records)
+    assert all("seconds" not in r for r in a.values()) and len(loaded.records) == 8

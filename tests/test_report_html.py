@@ -99,7 +99,7 @@ def test_the_report_renders_in_chromium(study: Path, tmp_path: Path) -> None:
             # the tables, in the paper's form
             assert page.locator("#table2 tbody tr").count() == 6  # 3 methods x 2 sweep points
             header = page.locator("#table2 thead th").all_inner_texts()
-            assert header == ["method", "laundry", "all"]
+            assert header == ["method", "laundry", "mean of domains"]
             assert page.locator("#table3 tbody tr").count() == 1
             assert page.locator("#success tbody tr").count() == 12
             assert page.locator("#paired tbody tr").count() >= 2

@@ -7,7 +7,8 @@ appends its record to ``runs/study/results.jsonl`` as it ends, and writes the
 report (``report.md``, ``report.json``, CSV tables) at the end.
 ``--resume DIR`` runs exactly the planned trials not recorded yet (trials
 that failed for LLM-service reasons run again); resuming with other
-settings is refused.  ``--budget-expansions N`` bounds every planner call by
+settings is refused (the LLM flags but ``--deadline`` are settings too), and
+``--resume DIR --dry-run`` lists what a resume would run.  ``--budget-expansions N`` bounds every planner call by
 expanded nodes, so that a seeded study gives the same records on any
 machine; ``--time-limit S`` bounds it by the clock (60 s by default when no
 budget is given).  ``--workers N`` runs N trials at a time in worker
@@ -27,11 +28,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from delta.commands._llm_options import add_llm_arguments, llm_config
+from delta.commands._llm_options import LLM_FLAGS, add_llm_arguments, llm_config
 from delta.errors import Diagnostic, InputError
 
 __all__ = ["configure", "run"]
@@ -271,6 +272,32 @@ def _given(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, str]]:
     return given, flags
 
 
+#: The LLM flags a study records in its settings (``provider``), by attribute: how every
+#: trial's calls are made.  ``--deadline`` is not one: it bounds each session on its own.
+PROVIDER_FLAGS: tuple[tuple[str, str], ...] = tuple(
+    (flag, attr) for flag, attr in LLM_FLAGS if flag != "--deadline"
+)
+
+
+def _provider(args: argparse.Namespace) -> dict[str, Any]:
+    """The provider options given (the API key's variable name, never its value)."""
+    return {a: getattr(args, a) for _, a in PROVIDER_FLAGS if getattr(args, a, None) is not None}
+
+
+def _provider_differences(
+    planned: Mapping[str, Any], args: argparse.Namespace, flags: dict[str, str]
+) -> list[tuple[str, Any, Any]]:
+    """The LLM flags given on resume that differ from the planned study's (named in ``flags``)."""
+    out: list[tuple[str, Any, Any]] = []
+    for flag, attr in PROVIDER_FLAGS:
+        value = getattr(args, attr, None)
+        if value is not None and value != planned.get(attr):
+            name = f"provider.{attr}"
+            flags[name] = flag
+            out.append((name, value, planned.get(attr)))
+    return out
+
+
 def _refuse(diffs: list[tuple[str, Any, Any]], flags: dict[str, str], where: Path) -> None:
     from delta.evaluation.study import flag_list
 
@@ -311,6 +338,16 @@ def run(args: argparse.Namespace) -> int:
                 ]
             )
         out = args.resume
+    if out is None and args.resume:
+        raise InputError(
+            diagnostics=[
+                Diagnostic(
+                    "--resume needs the study's folder",
+                    text="--resume",
+                    expected="--resume DIR (or --resume --out DIR)",
+                )
+            ]
+        )
     if out is None and not args.dry_run:
         raise InputError(
             diagnostics=[Diagnostic("delta eval needs --out DIR", expected="--out DIR")]
@@ -320,9 +357,12 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         plan = read_plan(Path(out) / PLAN_FILE)
         diffs = differences(plan.settings, given)
+        diffs += _provider_differences(plan.settings.provider, args, flags)
         if diffs:
             _refuse(diffs, flags, Path(out) / PLAN_FILE)
         settings = plan.settings
+        # the planned provider options hold for every session of the study
+        args = argparse.Namespace(**{**vars(args), **dict(settings.provider)})
     else:
         settings = study_settings(
             methods=given.get("methods", ["delta"]),
@@ -342,6 +382,7 @@ def run(args: argparse.Namespace) -> int:
             method_options=given.get("method_options"),
             data=given.get("data"),
             executor=given.get("executor", "local"),
+            provider=_provider(args),
         )
     if args.ray_address and settings.executor != "ray":
         raise InputError(
@@ -355,6 +396,12 @@ def run(args: argparse.Namespace) -> int:
         )
     # the LLM flags: one backend per trial, all sharing the --deadline of the whole study
     llm = llm_config(args, model=settings.model, litellm=settings.model != "simulated")
+    factory = None
+    if llm is not None:
+        from delta.evaluation.executors import DeadlineFactory
+
+        # sent to the workers as the seconds left, not as a clock reading of this machine
+        factory = DeadlineFactory(llm, llm.start_deadline())
     result = run_study(
         settings,
         out=out,
@@ -363,7 +410,7 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers or 1,
         ray_address=args.ray_address,
         progress=None if args.quiet else sys.stderr,
-        llm=llm.factory() if llm is not None else None,
+        llm=factory,
     )
     if args.dry_run:
         for s in result.trials:
@@ -372,7 +419,14 @@ def run(args: argparse.Namespace) -> int:
                                   "trial": s.trial, "run_dir": s.run_dir}))  # fmt: skip
             else:
                 print(f"{s.method}\t{s.domain}\t{s.scene}\t{s.trial}\t{s.run_dir}")
-        print(f"{len(result.trials)} trials (dry run: nothing was run)", file=sys.stderr)
+        if args.resume:
+            print(
+                f"{len(result.trials)} trials still to run, {result.skipped} already done "
+                "(dry run: nothing was run)",
+                file=sys.stderr,
+            )
+        else:
+            print(f"{len(result.trials)} trials (dry run: nothing was run)", file=sys.stderr)
         return 0
     for spec, detail in result.crashed:
         print(

@@ -413,3 +413,44 @@ def make_executor(name: str, workers: int = 1, ray_address: str | None = None) -
     raise InputError(
         diagnostics=[Diagnostic(f"unknown executor {name!r}", text=name, expected="local or ray")]
     )
+
+
+# ---------------------------------------------------------------------------
+# The LLM backend factory sent to the workers
+
+
+class DeadlineFactory:
+    """Builds one LLM backend per trial from an :class:`~delta.llm.LLMConfig`, all under
+    one deadline (``None``: none).
+
+    A :class:`~delta.llm.Deadline` holds a reading of this machine's monotonic
+    clock, which means nothing on another machine (a Ray worker); pickled,
+    this factory carries the seconds left instead, with the wall-clock time
+    they were counted at, and the worker starts a deadline of those seconds
+    less the time the call waited in a queue (by the wall clocks, which
+    machines keep in step; a worker whose clock is behind counts no wait).
+    """
+
+    def __init__(self, config: Any, deadline: Any = None) -> None:
+        self.config = config
+        self.deadline = deadline
+
+    def __call__(self, *_: Any) -> Any:
+        return self.config.backend(deadline=self.deadline)
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        left = self.deadline.remaining() if self.deadline is not None else None
+        return (_rebuild_factory, (self.config, left, time.time()))
+
+    def __repr__(self) -> str:
+        return f"DeadlineFactory({self.config!r}, {self.deadline!r})"
+
+
+def _rebuild_factory(config: Any, left: float | None, sent: float = 0.0) -> DeadlineFactory:
+    from delta.llm import Deadline
+
+    if left is None:
+        return DeadlineFactory(config, None)
+    waited = max(0.0, time.time() - sent) if sent else 0.0
+    # a deadline already passed stays passed: the smallest deadline there is
+    return DeadlineFactory(config, Deadline(max(left - waited, 1e-9)))

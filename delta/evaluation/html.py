@@ -18,6 +18,8 @@ from collections.abc import Mapping, Sequence
 from html import escape
 from typing import Any
 
+from delta.evaluation.report import ALL_DOMAINS_MEAN, pooled_label
+
 __all__ = ["render_html"]
 
 _STYLE = """
@@ -83,8 +85,9 @@ def _table2(d: Mapping[str, Any]) -> str:
         for m in t2["methods"]
     ]  # fmt: skip
     return _table(
-        "Table II: success rate per method and domain (mean over scenes)",
-        ["method", *t2["domains"], "all"],
+        "Table II: success rate per method and domain (mean over scenes; last column: "
+        "the unweighted mean of the domain columns)",
+        ["method", *t2["domains"], ALL_DOMAINS_MEAN],
         rows,
         table_id="table2",
     )
@@ -92,7 +95,7 @@ def _table2(d: Mapping[str, Any]) -> str:
 
 def _success(d: Mapping[str, Any]) -> str:
     rows = [
-        [escape(s["method"]), escape(s["domain"]), f"{s['successes']}/{s['trials']}",
+        [escape(s["method"]), escape(pooled_label(s["domain"])), f"{s['successes']}/{s['trials']}",
          _pct(s["rate"]), f"{100 * s['ci_low']:.0f}&ndash;{100 * s['ci_high']:.0f}%"]
         for s in d["success"]
     ]  # fmt: skip
@@ -251,10 +254,12 @@ def _provenance(d: Mapping[str, Any]) -> str:
 _CAPTIONS = {
     "success": "Success rate per method and domain, pooled over the trials; error bars: "
     "95% Wilson intervals.",
-    "planning_time": "Planner seconds per domain and scene (log scale), mean over trials; "
-    "error bars: 95% Student-t intervals of the mean.",
-    "expanded": "Expanded nodes per domain and scene (log scale), mean over trials; error "
-    "bars: 95% Student-t intervals of the mean.",
+    "planning_time": "Planner seconds per domain and scene (log scale), geometric mean over "
+    "the trials with a time above 0; error bars: 95% Student-t intervals of the mean of the "
+    "logarithms, exponentiated (always above 0).",
+    "expanded": "Expanded nodes per domain and scene (log scale), geometric mean over the "
+    "trials that expanded any; error bars: 95% Student-t intervals of the mean of the "
+    "logarithms, exponentiated (always above 0).",
     "robustness": "Success rate against the injected error rate, per method and repair "
     "limit; error bars: 95% Wilson intervals.",
 }

@@ -4,9 +4,11 @@ Every plot has a title, axis labels with units, and 95% error bars:
 
 * ``success``: success rate per method and domain (pooled over the trials),
   with Wilson intervals;
-* ``planning_time`` and ``expanded``: mean planner seconds and expanded nodes
-  per domain x scene for the Table III methods (log scale), with Student-t
-  intervals of the mean;
+* ``planning_time`` and ``expanded``: geometric mean planner seconds and
+  expanded nodes per domain x scene for the Table III methods (log scale),
+  with Student-t intervals computed on the logarithms (so both ends are
+  positive on the log axis; values of 0 cannot be drawn there and are left
+  out, as the caption says);
 * ``robustness`` (a sweep only): success rate against the injected error
   rate, one line per method and repair limit, with Wilson intervals.
 
@@ -24,9 +26,30 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["available", "figures", "save_png", "svg"]
+__all__ = ["available", "figures", "geometric_interval", "save_png", "svg"]
 
 Record = Mapping[str, Any]
+
+
+def geometric_interval(
+    values: Any,
+) -> tuple[float | None, float | None, float | None, int]:
+    """``(geometric mean, low, high, n)`` of the positive values (the others are left out).
+
+    The interval is the Student-t interval of the mean of the logarithms,
+    exponentiated: both ends are positive, as a log-scale axis needs.
+    """
+    import math
+
+    from delta.evaluation.stats import mean_interval
+
+    xs = [float(v) for v in values if v is not None and float(v) > 0]
+    if xs and len(set(xs)) == 1:  # no spread: the value itself, without rounding noise
+        return xs[0], xs[0], xs[0], len(xs)
+    mean, low, high, n = mean_interval(math.log(x) for x in xs)
+    if mean is None or low is None or high is None:
+        return None, None, None, 0
+    return math.exp(mean), math.exp(low), math.exp(high), n
 
 
 def available() -> bool:
@@ -97,7 +120,7 @@ def _bars(
 def figures(records: Sequence[Record], optimal: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The report's matplotlib figures by name (see the module docstring); close them after."""
     from delta.evaluation.metrics import TABLE3_METHODS, method_order, robustness_table
-    from delta.evaluation.stats import mean_interval, success_intervals, wilson_interval
+    from delta.evaluation.stats import success_intervals, wilson_interval
 
     plt = _pyplot()
     out: dict[str, Any] = {}
@@ -133,12 +156,12 @@ def figures(records: Sequence[Record], optimal: Mapping[str, Any] | None = None)
     labels = [f"{d}/{s}" for d, s in pairs]
     for name, key, ylabel, title in (
         ("planning_time", "planning_time", "planning time (s, log scale)",
-         "Planner time per problem (mean over trials, 95% CI)"),
+         "Planner time per problem (geometric mean over trials > 0, 95% CI)"),
         ("expanded", "expanded", "expanded nodes (log scale)",
-         "Expanded nodes per problem (mean over trials, 95% CI)"),
+         "Expanded nodes per problem (geometric mean over trials > 0, 95% CI)"),
     ):  # fmt: skip
         stats = {
-            (f"{d}/{s}", m): mean_interval(r.get(key) for r in groups[(d, s)].get(m, []))
+            (f"{d}/{s}", m): geometric_interval(r.get(key) for r in groups[(d, s)].get(m, []))
             for d, s in pairs
             for m in t3
         }

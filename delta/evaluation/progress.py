@@ -4,8 +4,9 @@
 ``trials``): done out of total, how many failed (and crashed), elapsed time
 and the estimated time left.  On a terminal it is a tqdm bar on the
 stream; on anything else (a log file, a pipe, CI) it writes a plain line
-at most every ``interval`` seconds, plus one at the start and one at the
-end::
+at the start, one every ``interval`` seconds while the step runs (a daemon
+thread writes it even when no trial ends meanwhile; it stops with the step),
+and one at the end::
 
     delta eval: trials 12/36 done, 3 failed, elapsed 01:02, ETA 02:04
 
@@ -14,7 +15,9 @@ end::
 
 from __future__ import annotations
 
+import threading
 import time
+from collections.abc import Callable
 from typing import IO, Any
 
 __all__ = ["Progress"]
@@ -40,6 +43,8 @@ class Progress:
         *,
         interval: float = PLAIN_INTERVAL_S,
         done: int = 0,
+        clock: Callable[[], float] = time.monotonic,
+        heartbeat: bool = True,
     ) -> None:
         self.label = label
         self.total = total
@@ -49,9 +54,13 @@ class Progress:
         self.failed = 0
         self.crashed = 0
         self.already = done
-        self.t0 = time.monotonic()
+        self.clock = clock
+        self.t0 = clock()
         self._last = 0.0
         self._bar: Any = None
+        self._write = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
         self.tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
         if stream is None or total == 0:
             return
@@ -71,6 +80,20 @@ class Progress:
             self._postfix()
         else:
             self._line(force=True)
+            if heartbeat and interval > 0:
+                self._thread = threading.Thread(
+                    target=self._beat, name=f"delta eval progress ({label})", daemon=True
+                )
+                self._thread.start()
+
+    def _beat(self) -> None:
+        while not self._stop.wait(self.interval):
+            self.beat()
+
+    def beat(self) -> None:
+        """Write the plain line if ``interval`` seconds passed since the last (the timer's tick)."""
+        if self._bar is None and not self._stop.is_set() and self.done < self.total:
+            self._line()
 
     def __enter__(self) -> Progress:
         return self
@@ -92,7 +115,7 @@ class Progress:
         """Seconds left at the mean pace so far (``None`` before the first step)."""
         if not self.done:
             return None
-        elapsed = time.monotonic() - self.t0
+        elapsed = self.clock() - self.t0
         return elapsed / self.done * (self.total - self.done)
 
     def text(self) -> str:
@@ -104,18 +127,19 @@ class Progress:
             parts.append(f"{self.crashed} crashed")
         if self.already:
             parts.append(f"{self.already} done before")
-        parts.append(f"elapsed {_clock(time.monotonic() - self.t0)}")
+        parts.append(f"elapsed {_clock(self.clock() - self.t0)}")
         parts.append("ETA " + ("?" if eta is None else _clock(eta)))
         return ", ".join(parts)
 
     def _line(self, *, force: bool = False) -> None:
         if self.stream is None:
             return
-        now = time.monotonic()
-        if force or self.done == self.total or now - self._last >= self.interval:
-            self._last = now
-            self.stream.write(self.text() + "\n")
-            self.stream.flush()
+        with self._write:
+            now = self.clock()
+            if force or self.done == self.total or now - self._last >= self.interval:
+                self._last = now
+                self.stream.write(self.text() + "\n")
+                self.stream.flush()
 
     def update(self, *, failed: bool = False, crashed: bool = False) -> None:
         """One more step done (``failed``: it did not succeed; ``crashed``: not recorded)."""
@@ -131,7 +155,11 @@ class Progress:
             self._line()
 
     def close(self) -> None:
-        """End the display (the tqdm bar stays on screen)."""
+        """End the display (the tqdm bar stays on screen; the plain lines' timer stops)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
         if self._bar is not None:
             self._bar.close()
             self._bar = None

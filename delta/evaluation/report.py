@@ -49,7 +49,25 @@ from delta.evaluation.provenance import PROVENANCE_KEYS
 from delta.evaluation.stats import CONFIDENCE, paired_comparisons, success_intervals
 from delta.evaluation.store import ResultsStore
 
-__all__ = ["Report", "render_markdown", "report_data", "write_report"]
+__all__ = [
+    "ALL_DOMAINS_MEAN",
+    "POOLED_ALL",
+    "Report",
+    "pooled_label",
+    "render_markdown",
+    "report_data",
+    "write_report",
+]
+
+#: Table II's last column (its ``"all"`` entry): the unweighted mean of the domain columns.
+ALL_DOMAINS_MEAN = "mean of domains"
+#: The Wilson table's ``"all"`` row: every trial of the method pooled.
+POOLED_ALL = "all (pooled trials)"
+
+
+def pooled_label(domain: str) -> str:
+    """A domain of the Wilson table as shown (``"all"`` says it pools the trials)."""
+    return POOLED_ALL if domain == "all" else domain
 
 
 @dataclass
@@ -211,21 +229,29 @@ def render_markdown(
     lines += [f"{len(records)} trials; model: {', '.join(models)}.", ""]
     t2 = d["table2"]
     lines += ["## Table II: success rate (mean over scenes)", ""]
-    header = ["method", *t2["domains"], "all"]
+    header = ["method", *t2["domains"], ALL_DOMAINS_MEAN]
     body = [
         [m, *(_pct(t2["rates"][m].get(x)) for x in t2["domains"]), _pct(t2["rates"][m].get("all"))]
         for m in t2["methods"]
     ]
-    lines += [*_md_table(header, body), ""]
+    lines += [
+        *_md_table(header, body),
+        "",
+        f"`{ALL_DOMAINS_MEAN}`: the unweighted mean of the domain columns (each domain counts "
+        f"once); the `{POOLED_ALL}` row below pools every trial instead, so the two differ "
+        "when domains have different numbers of trials.",
+        "",
+    ]
 
     lines += [
         f"## Success rates with {100 * d['confidence']:.0f}% Wilson intervals",
         "",
-        "Pooled over the trials of each method and domain (successes / trials).",
+        "Pooled over the trials of each method and domain (successes / trials); "
+        f"`{POOLED_ALL}` pools every trial of the method, and its interval is for that rate.",
         "",
     ]
     body = [
-        [s["method"], s["domain"], f"{s['successes']}/{s['trials']}", _pct(s["rate"]),
+        [s["method"], pooled_label(s["domain"]), f"{s['successes']}/{s['trials']}", _pct(s["rate"]),
          f"{100 * s['ci_low']:.0f}-{100 * s['ci_high']:.0f}%"]
         for s in d["success"]
     ]  # fmt: skip

@@ -25,7 +25,9 @@ and its record is appended to ``OUT/results.jsonl`` (a
 :class:`~delta.evaluation.store.ResultsStore`) the moment it arrives.
 ``resume=True`` runs exactly the planned trials that are not recorded yet
 (and again those that failed for LLM-service reasons); resuming with other
-settings is refused.
+settings is refused, and so is a second session on a folder while one runs
+there (the session holds an ``flock`` on ``OUT/.lock``).  Each record carries
+the provenance (commit included) of the session that ran it.
 
 ``budget_expansions=N`` bounds every planner call by ``N`` expanded nodes
 instead of seconds: with it (and no explicit ``time_limit``) no wall-clock
@@ -39,12 +41,14 @@ when the planner gave up).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import pickle
 import sys
 import threading
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any, Literal
@@ -183,7 +187,7 @@ class EvalConfig:
     executor: str = "local"
     """The executor the trials run on (``"local"`` or ``"ray"``), for the records."""
     git_commit: str = "unknown"
-    """The commit of the process that planned the run, for the records."""
+    """The commit of the process running the trials (this session's), for the records."""
 
 
 @dataclass
@@ -192,7 +196,8 @@ class ExperimentResult:
 
     out: Path | None
     trials: list[TrialSpec]
-    """Every trial of the experiment (also the finished ones skipped on resume)."""
+    """Every trial of the experiment (also the finished ones skipped on resume); for a
+    dry run of a resume, the planned trials a resume would run."""
     records: list[dict[str, Any]] = field(default_factory=list)
     """Every record in the store after the run (one per trial key)."""
     ran: int = 0
@@ -260,6 +265,10 @@ def _release_pairs(
 
     release = _release(data)
     names = [release.resolve_task(d) for d in domains] if domains else None
+    if domains and names:
+        _refuse_repeats("--domains", names, list(domains))
+    if scenes:
+        _refuse_repeats("--scenes", list(scenes))
     out: list[tuple[str, str, str, str]] = []
     for pair in release.pairs(names):
         if scenes and pair.scene not in scenes:
@@ -303,8 +312,11 @@ def _pairs(
 
     out: list[tuple[str, str, str, str]] = []
     task_sources = list(domains) if domains else datasets.list_tasks()
-    for tsrc in task_sources:
-        task = _resolve_task(tsrc)
+    tasks = [_resolve_task(t) for t in task_sources]
+    _refuse_repeats("--domains", tasks, task_sources)
+    if scenes:
+        _refuse_repeats("--scenes", [_scene_label(s) for s in scenes], list(scenes))
+    for tsrc, task in zip(task_sources, tasks, strict=True):
         if scenes:
             chosen = list(scenes)
             t = datasets.load_task(task)
@@ -358,6 +370,9 @@ def plan_trials(
             raise InputError(
                 diagnostics=[Diagnostic("error rate out of range", text=str(r), expected="0..1")]
             )
+    _refuse_repeats("--methods", methods)
+    _refuse_repeats("--error-rates", [float(r) for r in error_rates])
+    _refuse_repeats("--repair-attempts", repair_attempts)
     sweep = len(error_rates) > 1 or len(repair_attempts) > 1
     pairs = _release_pairs(str(data), domains, scenes) if data else _pairs(domains, scenes)
     base = Path(out)
@@ -384,7 +399,49 @@ def plan_trials(
                                 data=str(data) if data else "",
                             )
                         )
+    seen: set[tuple[str, str, str, int]] = set()
+    for spec in specs:  # what the checks above cannot see (e.g. a release's repeated pairs)
+        if spec.key in seen:
+            raise InputError(
+                diagnostics=[
+                    Diagnostic(
+                        f"the trial {'/'.join(map(str, spec.key))} is planned twice",
+                        text="/".join(map(str, spec.key)),
+                        expected="each method, domain, scene and error rate given once",
+                    )
+                ]
+            )
+        seen.add(spec.key)
     return specs[:limit] if limit is not None else specs
+
+
+def _refuse_repeats(flag: str, values: Sequence[Any], shown: Sequence[str] | None = None) -> None:
+    """A usage error naming ``flag`` when a value comes twice (its trials would run twice).
+
+    ``values`` are what the trial keys are made of; ``shown`` the values as given.
+    """
+
+    def text(value: Any) -> str:
+        if value is None:
+            return "default"
+        return f"{value:g}" if isinstance(value, float) else str(value)
+
+    first: dict[Any, int] = {}
+    for i, value in enumerate(values):
+        if value not in first:
+            first[value] = i
+            continue
+        a, b = (shown[first[value]], shown[i]) if shown is not None else (text(value), "")
+        what = f"{a} and {b}, both {text(value)}" if b and a != b else text(value)
+        raise InputError(
+            diagnostics=[
+                Diagnostic(
+                    f"{flag} repeats {what}: its trials would be planned twice under one key",
+                    text=text(value),
+                    expected=f"each value of {flag} once",
+                )
+            ]
+        )
 
 
 def _plan_entry(spec: TrialSpec, base: Path) -> dict[str, Any]:
@@ -586,6 +643,12 @@ def _backend(spec: TrialSpec, config: EvalConfig, inst: Any, llm: Any) -> Any:
             service_error_rate=config.service_error_rate,
             plan=opt.get("plan") or opt.get("reference_plan"),
             salt=salt,
+            # no cached plan: the reference chain under the trial's own limits (with a
+            # budget, expansions and no clock, so that the answer does not depend on speed)
+            reference_planner=native_planner(config.budget_expansions)
+            if config.budget_expansions is not None
+            else None,
+            reference_time_limit=config.time_limit,
         )
     from delta.llm import LiteLLMBackend
 
@@ -839,6 +902,7 @@ def study_settings(
     llm_options: Mapping[str, Any] | None = None,
     data: str | Path | None = None,
     executor: str = "local",
+    provider: Mapping[str, Any] | None = None,
 ) -> StudySettings:
     """The validated :class:`~delta.evaluation.study.StudySettings` of :func:`run_experiment`'s
     arguments (``time_limit="auto"``: 60 s without an expansion budget, none with one)."""
@@ -864,6 +928,7 @@ def study_settings(
         method_options={k: dict(v) for k, v in (method_options or {}).items()},
         llm_options=dict(llm_options or {}),
         executor=executor,
+        provider=dict(provider or {}),
     )
     return settings.validate()
 
@@ -1061,6 +1126,14 @@ def run_study(
             diagnostics=[Diagnostic(f"workers must be >= 1, not {workers}", path="workers")]
         )
     base = Path(out) if out is not None else None
+    if resume and base is None:
+        raise InputError(
+            diagnostics=[
+                Diagnostic("resuming needs the study's folder", expected="--resume DIR (out=DIR)")
+            ]
+        )
+    if dry_run and resume and base is not None:
+        return _missing(settings, base)
     if dry_run:
         return ExperimentResult(
             out=base, trials=_specs(settings, base or Path(".")), settings=settings
@@ -1077,13 +1150,65 @@ def run_study(
                 )
             ]
         )
-    pool = make_executor(settings.executor, workers, ray_address)
-    pool.prestart()  # local workers start (and import delta) while the study is planned
+    with _folder_lock(base):
+        pool = make_executor(settings.executor, workers, ray_address)
+        pool.prestart()  # local workers start (and import delta) while the study is planned
+        try:
+            return _run_planned(settings, base, pool, resume, workers, ray_address, llm, planner,
+                                progress)  # fmt: skip
+        finally:
+            pool.close()
+
+
+#: The lock file of a run folder: held (``flock``) by the session running the study.
+LOCK_FILE = ".lock"
+
+
+@contextlib.contextmanager
+def _folder_lock(base: Path) -> Iterator[None]:
+    """Hold the run folder's lock for the session; a usage error if another session holds it."""
+    import fcntl
+
+    base.mkdir(parents=True, exist_ok=True)
+    path = base / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
-        return _run_planned(settings, base, pool, resume, workers, ray_address, llm, planner,
-                            progress)  # fmt: skip
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            raise InputError(
+                diagnostics=[
+                    Diagnostic(
+                        f"another `delta eval` (process {holder}) is running this study; "
+                        "two sessions at once would run its trials twice",
+                        file=str(path),
+                        expected="wait for it to end (or stop it), then --resume",
+                    )
+                ]
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield
     finally:
-        pool.close()
+        os.close(fd)  # closing releases the lock
+
+
+def _missing(settings: StudySettings, base: Path) -> ExperimentResult:
+    """What ``--resume --dry-run`` lists: the planned trials not recorded yet (nothing written)."""
+    from delta.evaluation.store import RETRY_OUTCOMES
+
+    plan_path = base / PLAN_FILE
+    plan = read_plan(plan_path)
+    _refuse_other_settings(plan.settings, settings, plan_path)
+    specs = [_spec_of(entry, base, str(plan_path)) for entry in plan.trials]
+    results = base / "results.jsonl"
+    records = ResultsStore.load(results) if results.exists() else []
+    done = {trial_key(r) for r in records if r.get("outcome") not in RETRY_OUTCOMES}
+    todo = [s for s in specs if s.key not in done]
+    return ExperimentResult(
+        out=base, trials=todo, skipped=len(specs) - len(todo), settings=plan.settings
+    )
 
 
 def _run_planned(
@@ -1101,10 +1226,18 @@ def _run_planned(
 
     plan_path = base / PLAN_FILE
     results_path = base / "results.jsonl"
+    here = provenance()  # this session's (the records carry it, not the planner's)
     if resume:
         plan = read_plan(plan_path)
         _refuse_other_settings(plan.settings, settings, plan_path)
         specs = [_spec_of(entry, base, str(plan_path)) for entry in plan.trials]
+        planned_commit = plan.provenance.get("git_commit")
+        if planned_commit and planned_commit != here["git_commit"]:
+            print(
+                f"delta eval: warning: resuming at commit {here['git_commit']}, the study was "
+                f"planned at {planned_commit}; each record names the commit that ran it",
+                file=sys.stderr,
+            )
     else:
         if plan_path.exists() or (results_path.exists() and results_path.stat().st_size):
             raise InputError(
@@ -1118,20 +1251,21 @@ def _run_planned(
             )
         specs = _specs(settings, base)
         base.mkdir(parents=True, exist_ok=True)
-        here = provenance()
-        here.update(
-            executor=settings.executor,
-            model=settings.model,
-            model_parameters=dict(settings.llm_options),
-            seed=settings.seed,
-        )
         plan = Plan(
             settings=settings,
             trials=[_plan_entry(s, base) for s in specs],
-            provenance=here,
+            provenance={
+                **here,
+                "executor": settings.executor,
+                "model": settings.model,
+                "model_parameters": {**settings.provider, **settings.llm_options},
+                "seed": settings.seed,
+            },
             created=time.time(),
         )
-    plan.sessions.append(new_session(settings.executor, workers, ray_address))
+    session = new_session(settings.executor, workers, ray_address)
+    session["provenance"] = here
+    plan.sessions.append(session)
     write_plan(plan_path, plan)
     hold("planned", base)
 
@@ -1152,7 +1286,7 @@ def _run_planned(
             ]
         )
     result = ExperimentResult(out=base, trials=specs, settings=settings)
-    commit = str(plan.provenance.get("git_commit") or "unknown")
+    commit = str(here.get("git_commit") or "unknown")
     try:
         with pool:
             if not pool.in_process:
@@ -1190,7 +1324,11 @@ def _run_planned(
                         result.crashed.append((spec, f"record key {trial_key(rec)} != {spec.key}"))
                         bar.update(crashed=True)
                         continue
-                    store.append(rec)
+                    if not store.append(rec):  # the plan's keys are unique: this is a bug
+                        raise RuntimeError(
+                            f"internal inconsistency: trial {'/'.join(map(str, spec.key))} "
+                            "was recorded twice"
+                        )
                     result.ran += 1
                     bar.update(failed=rec.get("outcome") != Outcome.SUCCESS.value)
                     hold(f"record:{result.ran}", base)

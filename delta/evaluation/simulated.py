@@ -46,7 +46,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
-from delta.errors import LLMError, LLMServiceError
+from delta.errors import DeltaError, LLMError, LLMServiceError
 from delta.llm.base import BaseBackend, Completion, Request
 
 __all__ = ["FAILURE_KINDS", "STAGE_FAILURES", "SimulatedLLM", "reference_plan"]
@@ -131,7 +131,11 @@ class SimulatedLLM(BaseBackend):
     optimal plan when the caller knows it, else :func:`reference_plan`).
     ``kinds`` restricts the failure kinds injected; ``salt`` (for instance
     ``"laundry/ashgrove/3"``) separates the random draws of different trials.
-    ``stages`` restricts the stages that err.  ``full_scene`` forces the problem of the whole scene (``True``) or of the
+    ``stages`` restricts the stages that err.  ``reference_planner`` and
+    ``reference_time_limit`` bound :func:`reference_plan` when it is needed
+    (an expansion-bounded planner and ``None`` make the answer independent of
+    the machine's speed; when the reference chain has no plan within them
+    the plan answer is empty).  ``full_scene`` forces the problem of the whole scene (``True``) or of the
     pruned one (``False``); by default it is read from the prompt.
     """
 
@@ -147,6 +151,8 @@ class SimulatedLLM(BaseBackend):
         salt: str = "",
         full_scene: bool | None = None,
         stages: Sequence[str] | None = None,
+        reference_planner: Any = None,
+        reference_time_limit: float | None = 60.0,
     ) -> None:
         super().__init__("simulated")
         if not 0.0 <= error_rate <= 1.0:
@@ -165,6 +171,8 @@ class SimulatedLLM(BaseBackend):
         self.salt = salt
         self.full_scene = full_scene
         self.stages = tuple(stages) if stages is not None else None
+        self.reference_planner = reference_planner
+        self.reference_time_limit = reference_time_limit
         self.injected: list[dict[str, Any]] = []
         """Every injected failure: ``{"stage", "attempt", "kind"}``."""
         self._counts: dict[tuple[str, int], int] = {}
@@ -180,6 +188,8 @@ class SimulatedLLM(BaseBackend):
             salt=self.salt if salt is None else salt,
             full_scene=self.full_scene,
             stages=self.stages,
+            reference_planner=self.reference_planner,
+            reference_time_limit=self.reference_time_limit,
         )
 
     # -- randomness ---------------------------------------------------------
@@ -337,7 +347,16 @@ class SimulatedLLM(BaseBackend):
     def _plan_steps(self) -> list[str]:
         if self.plan is not None:
             return list(self.plan)
-        return list(reference_plan(self.instance))
+        try:
+            return list(
+                reference_plan(
+                    self.instance,
+                    time_limit=self.reference_time_limit,
+                    planner=self.reference_planner,
+                )
+            )
+        except DeltaError:  # no reference plan within the limits: an empty answer
+            return []
 
     def _plan(self, kind: str | None, rng: random.Random) -> list[str]:
         steps = self._plan_steps()

@@ -5,7 +5,9 @@ the trial ends, so a run killed at any moment (even with ``SIGKILL``) loses
 at most the trials in flight.  On open the store
 
 * drops a torn last line (a write cut short by the kill) and says so with a
-  :class:`ResultsWarning` (that trial is then run again),
+  :class:`ResultsWarning` (that trial is then run again), and ends a whole
+  last record that lacks its newline with one (so the next append starts a
+  line of its own),
 * keeps one record per trial key (method, domain, scene, trial) and rewrites
   the file atomically if it had to drop anything,
 * on ``resume``, forgets the trials that failed for LLM-service reasons so
@@ -47,6 +49,16 @@ def trial_key(record: Mapping[str, Any]) -> TrialKey:
     )
 
 
+def _ends_with_newline(path: Path) -> bool:
+    """True if the file is empty or its last byte is a newline."""
+    with path.open("rb") as fh:
+        fh.seek(0, os.SEEK_END)
+        if fh.tell() == 0:
+            return True
+        fh.seek(-1, os.SEEK_END)
+        return fh.read(1) == b"\n"
+
+
 class ResultsStore:
     """An append-only JSONL file of trial records with one record per trial key."""
 
@@ -67,6 +79,8 @@ class ResultsStore:
                     ResultsWarning,
                     stacklevel=2,
                 )
+            if not rewrite and not _ends_with_newline(self.path):
+                rewrite = True  # a whole last record, no newline: the next append would glue
             for rec in records:
                 key = trial_key(rec)
                 if key in self._records:

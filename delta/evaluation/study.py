@@ -136,6 +136,8 @@ _CHECKS: dict[str, Any] = {
     "executor": _executor,
 }
 _LISTS = ("methods", "domains", "scenes", "error_rates", "failure_kinds", "repair_attempts")
+#: Settings a plan may lack (added after the plan format): their default then.
+_OPTIONAL = ("provider",)
 #: Settings that, when given, must list at least one value.
 _NON_EMPTY = ("methods", "error_rates", "repair_attempts", "domains", "scenes", "failure_kinds")
 
@@ -186,6 +188,10 @@ class StudySettings:
     method_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     llm_options: Mapping[str, Any] = field(default_factory=dict)
     executor: str = "local"
+    provider: Mapping[str, Any] = field(default_factory=dict)
+    """The LLM provider options given on the command line (``api_base``,
+    ``api_key_env`` -- the variable's name, never the key --, ``temperature``,
+    ``max_tokens``, ``llm_timeout``, ``max_retries``); unset ones are absent."""
 
     def validate(self) -> StudySettings:
         """Raise :class:`~delta.errors.InputError` naming the first bad setting; else ``self``."""
@@ -220,6 +226,7 @@ class StudySettings:
             out[key] = list(value) if isinstance(value, tuple) else value
         out["method_options"] = _plain(self.method_options)
         out["llm_options"] = _plain(self.llm_options)
+        out["provider"] = _plain(self.provider)
         return out
 
     @classmethod
@@ -227,6 +234,8 @@ class StudySettings:
         """Settings from :meth:`to_json` output (raises :class:`InputError` naming the key)."""
         kwargs: dict[str, Any] = {}
         for f in fields(cls):
+            if f.name not in data and f.name in _OPTIONAL:
+                continue  # a plan written before the setting existed: its default
             if f.name not in data:
                 raise InputError(
                     diagnostics=[
