@@ -9,7 +9,9 @@ with the server's own monotonic time stamp.  Replies:
 * ``HANG``: say nothing until the server stops (at most ``hang_s`` seconds);
 * ``GARBAGE``: HTTP 200 with a body that is not JSON;
 * ``EMPTY``: a normal answer with empty content;
-* ``TRICKLE``: HTTP 200, then one byte of the body every 0.2 s (never complete).
+* ``TRICKLE``: HTTP 200, then one byte of the body every 0.2 s (never complete);
+* ``ECHO_AUTH``: HTTP 401 whose error message quotes the request's ``Authorization``
+  header (as careless providers do), to check that a key never shows.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ HANG = "<hang>"
 GARBAGE = "<garbage>"
 EMPTY = "<empty>"
 TRICKLE = "<trickle>"
+ECHO_AUTH = "<echo-auth>"
 
 
 @dataclass(frozen=True)
@@ -58,7 +61,9 @@ SERVER_ERROR = error_reply(500, "The server had an error while processing your r
 
 def rate_limited(retry_after: str) -> Reply:
     """HTTP 429 with ``Retry-After``."""
-    return error_reply(429, "Rate limit reached", "rate_limit_exceeded", **{"Retry-After": retry_after})
+    return error_reply(
+        429, "Rate limit reached", "rate_limit_exceeded", **{"Retry-After": retry_after}
+    )
 
 
 @dataclass
@@ -138,6 +143,11 @@ class FakeOpenAI:
                             break
                     self.close_connection = True
                     return
+                if reply == ECHO_AUTH:
+                    said = self.headers.get("authorization", "")
+                    reply = error_reply(
+                        401, f"Incorrect API key provided: {said}", "invalid_api_key"
+                    )
                 if reply == GARBAGE:
                     self._send(200, b"<html>this is not JSON", {})
                     return

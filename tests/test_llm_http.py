@@ -15,12 +15,15 @@ import itertools
 import json
 import os
 import time
+import traceback
+import warnings
 from pathlib import Path
 from typing import Any
 
 import pytest
 from llm_server import (
     CONTEXT_TOO_LONG,
+    ECHO_AUTH,
     EMPTY,
     GARBAGE,
     HANG,
@@ -34,9 +37,9 @@ from llm_server import (
 
 from delta.cli import main
 from delta.datasets import DATA_DIR, load
-from delta.errors import LLMRateLimitError, LLMTimeoutError
-from delta.llm import LiteLLMBackend, Message
-from delta.llm.litellm_backend import HARD_GRACE_S
+from delta.errors import LLMAuthenticationError, LLMRateLimitError, LLMTimeoutError
+from delta.llm import LiteLLMBackend, LLMConfig, LLMWarning, Message
+from delta.llm.litellm_backend import HARD_GRACE_S, SanitizedCause
 from delta.pddl.writer import to_pddl
 
 # litellm warns about its own pydantic models on import; not ours to fix
@@ -45,7 +48,12 @@ pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 KEY_ENV = "DELTA_TEST_LLM_KEY"
 KEY = "sk-local-test-0123456789"
 TASK = ("--scene", "ashgrove", "--task", "laundry")
-LLM_STAGES = ["domain_generation", "scene_graph_pruning", "problem_generation", "goal_decomposition"]
+LLM_STAGES = [
+    "domain_generation",
+    "scene_graph_pruning",
+    "problem_generation",
+    "goal_decomposition",
+]
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -212,6 +220,8 @@ def test_an_unset_key_variable_is_bad_input_before_any_request(
         ("--llm-timeout", "0", "a number of seconds > 0"),
         ("--max-retries", "-1", "0 or more"),
         ("--deadline", "-5", "a number of seconds > 0"),
+        ("--llm-timeout", "inf", "a number of seconds > 0"),
+        ("--llm-timeout", "1e12", "at most"),  # beyond threading.TIMEOUT_MAX
         ("--api-base", "localhost:8000", "an http:// or https:// URL"),
     ],
 )
@@ -220,6 +230,102 @@ def test_bad_llm_flags_exit_2(
 ) -> None:
     code, _, err, _ = run_cli(capsys, *TASK, "--model", "openai/tiny", flag, value)
     assert code == 2 and flag in err and needle in err
+
+
+# -- the API key never shows ------------------------------------------------------------------
+
+
+def everything_about(err: BaseException) -> str:
+    """Message, repr and the printed traceback of the whole chain (causes and contexts)."""
+    parts = [str(err), repr(err), "".join(traceback.format_exception(err))]
+    seen: set[int] = set()
+    cur: BaseException | None = err
+    while cur is not None and id(cur) not in seen:
+        seen.add(id(cur))
+        parts += [str(cur), repr(cur), repr(cur.args), repr(vars(cur))]
+        cur = cur.__cause__ or cur.__context__
+    return "\n".join(parts)
+
+
+def test_a_key_with_a_line_break_is_refused_before_any_request(
+    server: FakeOpenAI, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    bad = KEY + "\r"  # a .env file with Windows line endings
+    monkeypatch.setenv(KEY_ENV, bad)
+    server.script(ECHO_AUTH)
+    sleeps: list[float] = []
+    llm = LiteLLMBackend(
+        "openai/tiny", api_base=server.url, api_key_env=KEY_ENV, max_retries=3, sleep=sleeps.append
+    )
+    with pytest.raises(LLMAuthenticationError) as info:
+        llm.complete([Message("user", "Say hi")], stage="domain")
+    err = info.value
+    assert server.requests == [] and sleeps == [] and err.attempts == 0  # sent nothing, no retry
+    assert f"${KEY_ENV}" in str(err) and "line break" in str(err)
+    assert "is the server running" not in str(err)
+    text = everything_about(err)
+    assert KEY not in text and bad not in text and repr(bad) not in text
+    # through a pipeline run: the transcript holds the failure, not the key
+    from delta.pipeline import Pipeline
+
+    result = Pipeline.delta(llm).run(task=load(scene="ashgrove", task="laundry"), run_dir=tmp_path)
+    assert result.failed_stage == "domain_generation" and server.requests == []
+    assert KEY not in (tmp_path / "transcript.jsonl").read_text()
+    assert "LLMAuthenticationError" in (tmp_path / "transcript.jsonl").read_text()
+
+
+def test_a_key_with_a_line_break_is_bad_input_for_the_cli(
+    server: FakeOpenAI, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv(KEY_ENV, KEY + "\r")
+    code, out, err, _ = run_cli(capsys, *TASK, *llm_flags(server.url))
+    assert code == 2 and out == "" and f"--api-key-env {KEY_ENV}" in err and "line break" in err
+    assert KEY not in err and "Traceback" not in err and server.requests == []
+
+
+def test_a_provider_that_echoes_the_key_never_shows_it(
+    server: FakeOpenAI, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    server.script(ECHO_AUTH)
+    llm = LiteLLMBackend("openai/tiny", api_base=server.url, api_key_env=KEY_ENV, max_retries=2)
+    with pytest.raises(LLMAuthenticationError) as info:
+        llm.complete([Message("user", "Say hi")])
+    (seen,) = server.requests
+    headers = {k.lower(): v for k, v in seen.headers.items()}
+    assert KEY in headers["authorization"]  # the server did get it, and echoed it
+    err = info.value
+    assert "Incorrect API key provided: Bearer ***" in str(err)
+    assert isinstance(err.__cause__, SanitizedCause) and err.__context__ is None
+    assert KEY not in everything_about(err)
+    # and through delta run: the error line, the JSON summary and the transcript
+    out_dir = tmp_path / "run"
+    code, out, err_text, _ = run_cli(
+        capsys, *TASK, *llm_flags(server.url), "--out", str(out_dir), "--json"
+    )
+    assert code == 3 and "Bearer ***" in err_text
+    assert KEY not in out + err_text
+    for f in out_dir.rglob("*"):
+        if f.is_file():
+            assert KEY not in f.read_text(errors="replace"), f
+
+
+def test_credentials_in_the_url_never_show(
+    server: FakeOpenAI, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    server.script(UNAUTHORIZED)
+    url = server.url.replace("http://", "http://user:pw-secret-1@")
+    out_dir = tmp_path / "run"
+    code, out, err, _ = run_cli(capsys, *TASK, *llm_flags(url), "--out", str(out_dir), "--json")
+    assert code == 3 and len(server.requests) == 1
+    (line,) = error_lines(err)
+    assert "at http://***@127.0.0.1:" in line
+    assert "pw-secret-1" not in out + err
+    (call,) = transcript(out_dir)
+    assert call["url"].startswith("http://***@127.0.0.1:")
+    for f in out_dir.rglob("*"):
+        if f.is_file():
+            assert "pw-secret-1" not in f.read_text(errors="replace"), f
+    assert "pw-secret-1" not in json.dumps(LLMConfig("openai/tiny", api_base=url).to_dict())
 
 
 # -- retries ---------------------------------------------------------------------------------
@@ -311,6 +417,29 @@ def test_record_then_replay_offline(
     assert (r["tokens"], r["llm_cost"]) == (d["tokens"], d["llm_cost"])
     assert r["llm"] == {"model": "openai/gpt-4o-mini", "url": None, "replay": str(rec)}
 
+    # a replay needs no key: --api-key-env naming an unset variable is ignored, with a warning
+    os.environ.pop(KEY_ENV)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", LLMWarning)  # the module ignores UserWarnings
+        code, _, err, _ = run_cli(capsys, *task, "--replay", str(rec), "--api-key-env", KEY_ENV)
+    assert code == 0, err
+    assert "delta: warning: --api-key-env ignored with --replay" in err
+    assert "not used" not in err  # every recorded call was replayed
+    os.environ[KEY_ENV] = KEY
+
+    # recorded calls the replay does not make are reported
+    extra = tmp_path / "extra"
+    extra.mkdir()
+    lines = (rec / "transcript.jsonl").read_text().splitlines()
+    more = {**json.loads(lines[-1]), "call": 5, "stage": "goal_decomposition", "trial": 9}
+    more["key"] = "0" * 64
+    (extra / "transcript.jsonl").write_text("\n".join([*lines, json.dumps(more)]) + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", LLMWarning)
+        code, _, err, _ = run_cli(capsys, *task, "--replay", str(extra))
+    assert code == 0, err
+    assert "delta: warning: 1 recorded LLM call(s)" in err and "not used" in err
+
     # the recording's parameters are used; a flag that contradicts them is bad input
     code, _, err, _ = run_cli(capsys, *task, "--replay", str(rec), "--temperature", "0.7")
     assert code == 2 and "--temperature 0.7 differs from the recording (0.3)" in err
@@ -366,7 +495,9 @@ def test_eval_takes_the_same_flags(server: FakeOpenAI, tmp_path: Path) -> None:
     out = tmp_path / "study"
     argv = ["eval", "--methods", "delta", "--domains", "laundry", "--scenes", "ashgrove"]
     argv += ["--trials", "1", "--optimal-time-limit", "0", "--out", str(out), "--quiet"]
-    argv += llm_flags(server.url, "--temperature", "0.2", "--llm-timeout", "5", "--max-retries", "0")
+    argv += llm_flags(
+        server.url, "--temperature", "0.2", "--llm-timeout", "5", "--max-retries", "0"
+    )
     assert main(argv) == 0
     (rec,) = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     assert rec["outcome"] == "success" and rec["llm_calls"] == 4

@@ -161,3 +161,68 @@ def test_replay_of_a_litellm_recording(litellm: Any, tmp_path: Any) -> None:
     offline = LiteLLMBackend("gpt-4o-mini", temperature=0)  # never called: no mock, no key
     out = ReplayBackend(tmp_path, inner=offline, mode="replay").complete(HI, stage="domain")
     assert out.text == "recorded" and out.cached and out.cost is not None
+
+
+# -- back-off: the cap holds after the jitter, and Retry-After is read robustly ---------------
+
+
+class _MaxRandom(random.Random):
+    """The largest jitter there is."""
+
+    def random(self) -> float:
+        return 0.999999
+
+
+class _Headers(Exception):
+    def __init__(self, headers: Any) -> None:
+        super().__init__("rate limited")
+        self.headers = headers
+
+
+def _waits(exc: BaseException, **kwargs: Any) -> tuple[float, str | None]:
+    llm = LiteLLMBackend("openai/tiny", rng=_MaxRandom(), **kwargs)
+    return llm._wait(0, exc, None)
+
+
+def test_no_wait_exceeds_max_backoff_even_with_jitter() -> None:
+    # the server asks for exactly the longest wait: the jitter must not push past it
+    wait, why_not = _waits(_Headers({"Retry-After": "30"}), max_backoff=30.0, jitter=0.25)
+    assert why_not is None and wait == 30.0
+    llm = LiteLLMBackend("openai/tiny", rng=_MaxRandom(), backoff=1.0, max_backoff=3.0, jitter=0.5)
+    waits = [llm._wait(n, _Headers({}), None)[0] for n in range(6)]
+    assert max(waits) <= 3.0 and waits[0] > 1.0  # jittered, and capped after the jitter
+
+
+@pytest.mark.parametrize(
+    ("headers", "seconds"),
+    [
+        ({"Retry-After": "7"}, 7.0),  # a plain dict, in title case
+        ({"RETRY-AFTER": "7"}, 7.0),
+        ({"retry-after": "7, 7"}, 7.0),  # a repeated header, joined by the HTTP client
+        ({"retry-after": "3, 9"}, 9.0),  # never earlier than any of them
+        ({"retry-after-ms": "garbage", "Retry-After": "7"}, 7.0),  # a bad ms hides nothing
+        ({"retry-after-ms": "nan", "retry-after": "7"}, 7.0),
+        ({"retry-after-ms": "2500", "retry-after": "7"}, 2.5),
+        ({"retry-after": "soon"}, None),
+    ],
+)
+def test_retry_after_headers_are_read_case_insensitively_and_each_on_its_own(
+    headers: dict[str, str], seconds: float | None
+) -> None:
+    from delta.llm.litellm_backend import _retry_after
+
+    assert _retry_after(_Headers(headers)) == seconds
+    # and with httpx's own header class, which joins repeated headers with ", "
+    httpx = pytest.importorskip("httpx")
+    assert _retry_after(_Headers(httpx.Headers(list(headers.items())))) == seconds
+
+
+def test_a_retry_after_date_is_read() -> None:
+    import email.utils
+    import time
+
+    from delta.llm.litellm_backend import _retry_after
+
+    when = email.utils.formatdate(time.time() + 3600, usegmt=True)
+    seconds = _retry_after(_Headers({"Retry-After": when}))
+    assert seconds is not None and 3000 < seconds <= 3600  # generous: the clock moves on

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import pytest
 
 from delta.errors import InputError, LLMConfigurationError, ReplayMissError
-from delta.llm import RECORD_FILE, Message, ReplayBackend, ScriptedBackend
+from delta.llm import RECORD_FILE, LLMWarning, Message, ReplayBackend, ScriptedBackend
 
 HI = [Message("user", "Say hi")]
 
@@ -55,12 +56,45 @@ def test_replay_miss_names_stage_and_key(tmp_path: Path) -> None:
     assert "recorded 'Say hi', now 'changed'" in str(info.value)
 
 
-def test_repeated_requests_replay_in_order_then_repeat_the_last(tmp_path: Path) -> None:
+def test_repeated_requests_replay_in_order_then_miss(tmp_path: Path) -> None:
     f = tmp_path / "calls.jsonl"
     rec = ReplayBackend(f, inner=ScriptedBackend(["first", "second"]), mode="record")
-    assert [rec.complete(HI).text for _ in range(2)] == ["first", "second"]
+    assert [rec.complete(HI, stage="domain").text for _ in range(2)] == ["first", "second"]
     replay = ReplayBackend(f, mode="replay")
-    assert [replay.complete(HI).text for _ in range(3)] == ["first", "second", "second"]
+    assert [replay.complete(HI, stage="domain").text for _ in range(2)] == ["first", "second"]
+    # a third occurrence was never recorded: a miss naming the stage and the call, not a
+    # silent repeat of the last answer
+    with pytest.raises(ReplayMissError) as info:
+        replay.complete(HI, stage="domain")
+    err = info.value
+    assert (err.stage, err.call) == ("domain", 3)
+    assert "call 3 (stage 'domain'" in str(err) and "holds 2 time(s)" in str(err)
+    assert replay.unused() == []
+    # the old behaviour, asked for explicitly
+    repeat = ReplayBackend(f, mode="replay", repeat_last=True)
+    texts = [repeat.complete(HI, stage="domain").text for _ in range(3)]
+    assert texts == ["first", "second", "second"]
+
+
+def test_recorded_calls_a_replay_did_not_use_are_reported(tmp_path: Path) -> None:
+    f = tmp_path / "calls.jsonl"
+    inner = ScriptedBackend(["a", "b", "c"])
+    rec = ReplayBackend(f, inner=inner, mode="record")
+    rec.complete(HI, stage="domain")
+    rec.complete([Message("user", "more")], stage="problem")
+    rec.complete([Message("user", "more")], stage="problem")
+    replay = ReplayBackend(f, mode="replay")
+    assert replay.complete(HI, stage="domain").text == "a"
+    left = replay.unused()
+    assert [(r.stage, r.text, r.call) for r in left] == [("problem", "b", 2), ("problem", "c", 3)]
+    with pytest.warns(LLMWarning, match=r"2 recorded LLM call\(s\) .* not used .*problem"):
+        assert replay.warn_unused() == 2
+    replay.complete([Message("user", "more")], stage="problem")
+    replay.complete([Message("user", "more")], stage="problem")
+    assert replay.unused() == []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # nothing left: no warning
+        assert replay.warn_unused() == 0
 
 
 def test_auto_mode_replays_known_and_records_new(tmp_path: Path) -> None:

@@ -15,7 +15,9 @@ import warnings
 from typing import Any
 
 from delta.errors import Diagnostic, InputError, LLMConfigurationError
+from delta.llm._redact import key_problem
 from delta.llm.config import LLMConfig, LLMWarning
+from delta.llm.litellm_backend import MAX_SECONDS
 
 __all__ = ["LLM_FLAGS", "TRANSPORT_FLAGS", "add_llm_arguments", "given_llm_flags", "llm_config"]
 
@@ -101,28 +103,45 @@ def _bad(flag: str, value: Any, expected: str, why: str | None = None) -> InputE
     )
 
 
-def check_llm_values(args: argparse.Namespace) -> None:
-    """Raise :class:`~delta.errors.InputError` (exit 2) naming the first flag with a bad value."""
+def check_llm_values(args: argparse.Namespace, *, key: bool = True) -> None:
+    """Raise :class:`~delta.errors.InputError` (exit 2) naming the first flag with a bad value.
+
+    ``key``: also require the variable ``--api-key-env`` names to be set (a
+    replay, which sends no request, passes ``False``).
+    """
     t = args.temperature
     if t is not None and not (math.isfinite(t) and 0 <= t <= 2):
         raise _bad("--temperature", t, "a number from 0 to 2")
     if args.max_tokens is not None and args.max_tokens < 1:
         raise _bad("--max-tokens", args.max_tokens, "a positive number of tokens")
-    for flag, value in (("--llm-timeout", args.llm_timeout), ("--deadline", args.deadline)):
+    for flag, value, most in (
+        ("--llm-timeout", args.llm_timeout, MAX_SECONDS),
+        ("--deadline", args.deadline, math.inf),
+    ):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise _bad(flag, value, "a number of seconds > 0")
+        if value is not None and value > most:
+            raise _bad(flag, value, f"a number of seconds > 0 and at most {most:.0f}")
     if args.max_retries is not None and args.max_retries < 0:
         raise _bad("--max-retries", args.max_retries, "0 or more")
     base = args.api_base
     if base is not None and not base.startswith(("http://", "https://")):
         raise _bad("--api-base", base, "an http:// or https:// URL, e.g. http://localhost:8000/v1")
     name = args.api_key_env
-    if name is not None and not os.environ.get(name):
+    if key and name is not None and not os.environ.get(name):
         raise _bad(
             "--api-key-env",
             name,
             "the name of a set environment variable",
             why=f"the environment variable {name} is not set (or is empty)",
+        )
+    problem = key_problem(os.environ.get(name) or "") if key and name is not None else None
+    if problem is not None:
+        raise _bad(
+            "--api-key-env",
+            name,
+            "a variable holding the key alone, without spaces or line breaks",
+            why=f"the API key in ${name} cannot be sent in an HTTP header: {problem}",
         )
 
 

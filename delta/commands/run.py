@@ -425,7 +425,7 @@ def run(args: argparse.Namespace) -> int:
     """Load, run, print; see the module docstring for the exit codes."""
     from delta.llm import Deadline
 
-    check_llm_values(args)
+    check_llm_values(args, key=args.replay is None)  # a replay needs no key (nor network)
     deadline = Deadline(args.deadline) if args.deadline is not None else None  # the whole run
     inst = _load_instance(args)
     pipeline = _pipeline(args, deadline)
@@ -453,6 +453,8 @@ def run(args: argparse.Namespace) -> int:
         on_stage=None if args.json else _print_stage,
         deadline=deadline,
     )
+    if args.replay is not None and hasattr(llm, "warn_unused"):
+        llm.warn_unused()  # recorded calls this run did not make
     summary = _summary(result)
     trace = result.trace
     summary["stages"] = [_stage_dict(r) for r in trace.stages]

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import threading
 import time
 from abc import ABC, abstractmethod
@@ -34,6 +35,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 from delta import errors
 from delta.errors import LLMError
+from delta.llm._redact import redact_url, scrub, url_secrets
 
 __all__ = [
     "NON_KEY_OPTIONS",
@@ -48,6 +50,7 @@ __all__ = [
     "Request",
     "Role",
     "as_messages",
+    "start_run",
 ]
 
 #: The version written in every transcript line (version 1 was the replay-only format).
@@ -153,7 +156,11 @@ class Deadline:
     """
 
     def __init__(self, seconds: float, *, clock: Callable[[], float] = time.monotonic) -> None:
-        if not seconds > 0:
+        if isinstance(seconds, bool) or not isinstance(seconds, int | float):
+            raise errors.LLMConfigurationError(
+                f"a deadline must be a number of seconds, not {type(seconds).__name__} {seconds!r}"
+            )
+        if math.isnan(seconds) or not seconds > 0:
             raise errors.LLMConfigurationError(f"a deadline must be > 0 seconds, not {seconds!r}")
         self.seconds = float(seconds)
         self._clock = clock
@@ -177,6 +184,27 @@ class Deadline:
         """The deadline that ends first (``None`` entries are ignored)."""
         given = [d for d in deadlines if d is not None]
         return min(given, key=lambda d: d.remaining()) if given else None
+
+    @staticmethod
+    def for_run(deadline: Deadline | float | None, llm: object = None) -> Deadline | None:
+        """The deadline of a run that starts now.
+
+        ``deadline`` (seconds from now, or a shared :class:`Deadline`) and the
+        backend's own per-run deadline (``llm.start_run()``, see
+        :meth:`BaseBackend.start_run`), whichever ends first; ``None`` when
+        neither is set.  Call it once at the start of each run.
+        """
+        given = Deadline(deadline) if isinstance(deadline, int | float) else deadline
+        return Deadline.earliest(given, start_run(llm))
+
+
+def start_run(llm: object) -> Deadline | None:
+    """Tell ``llm`` that a run starts (its ``start_run()``, if it has one); its run deadline."""
+    start = getattr(llm, "start_run", None)
+    if not callable(start):
+        return None
+    started = start()
+    return started if isinstance(started, Deadline) else None
 
 
 def _key_options(options: Mapping[str, Any]) -> dict[str, Any]:
@@ -326,7 +354,7 @@ class CallRecord:
             tries=attempts if isinstance(attempts, int) else 1,
             error={
                 "type": type(error).__name__,
-                "message": str(error),
+                "message": scrub(str(error), url_secrets(url or getattr(error, "url", None))),
                 "status": status if isinstance(status, int) else None,
             },
         )
@@ -349,7 +377,7 @@ class CallRecord:
             messages=request.messages,
             key=request.key,
             options=request.key_options,
-            url=url,
+            url=redact_url(url),
             call=call,
             started_at=started_at or now_iso(),
             **answer,
@@ -407,7 +435,7 @@ class CallRecord:
             "trial": self.trial,
             "attempt": self.attempt,
             "model": self.model,
-            "url": self.url,
+            "url": redact_url(self.url),
             "options": dict(self.options),
             "messages": [m.to_dict() for m in self.messages],
             "response": self.text if self.error is None else None,
@@ -555,6 +583,15 @@ class BaseBackend(ABC):
         """The endpoint the calls go to, for records and messages (``None``: not a URL)."""
         return None
 
+    def start_run(self) -> Deadline | None:
+        """Called when a run starts; the run's deadline of this backend (``None``: none).
+
+        Backends with a per-run deadline (:class:`~delta.llm.LiteLLMBackend`
+        built with ``deadline=seconds``) start a fresh one here; wrappers pass
+        the call on to the backend they wrap.
+        """
+        return None
+
     def request(
         self,
         messages: Sequence[Message | Mapping[str, Any]],
@@ -619,6 +656,10 @@ class RecordingBackend(BaseBackend):
     def __init__(self, inner: LLMBackend, *, model: str | None = None) -> None:
         super().__init__(model or str(getattr(inner, "model", type(inner).__name__)))
         self.inner = inner
+
+    def start_run(self) -> Deadline | None:
+        """The wrapped backend's :meth:`start_run`."""
+        return start_run(self.inner)
 
     def _complete(self, request: Request) -> Completion:
         return forward(self.inner, request)

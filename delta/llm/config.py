@@ -25,8 +25,9 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from delta.errors import LLMConfigurationError
+from delta.llm._redact import redact_url
 from delta.llm.base import Deadline
-from delta.llm.litellm_backend import LiteLLMBackend
+from delta.llm.litellm_backend import MAX_SECONDS, LiteLLMBackend, seconds_problem
 
 __all__ = ["BackendFactory", "LLMConfig", "LLMWarning"]
 
@@ -44,13 +45,15 @@ class LLMConfig:
     environment variable holding the API key (``None``: litellm's default for
     the provider, e.g. ``OPENAI_API_KEY``); ``temperature`` and
     ``max_tokens`` are sent with every request (``None``: the provider's
-    default) and recorded; ``timeout`` bounds each request in seconds;
-    ``max_retries`` is the number of further tries after a rate limit,
-    time-out, connection or server error (``0``: one try); ``deadline``
-    bounds the whole run in seconds (``None``: no bound beyond ``timeout``
-    times the tries); ``backoff`` and ``max_backoff`` shape the waits
-    between tries (the server's ``Retry-After`` is honoured up to
-    ``max_backoff``).  Invalid values raise
+    default) and recorded; ``timeout`` bounds each request in seconds (at
+    most :data:`~delta.llm.litellm_backend.MAX_SECONDS`); ``max_retries`` is
+    the number of further tries after a rate limit, time-out, connection or
+    server error (``0``: one try); ``deadline`` bounds each run in seconds,
+    counted from the start of the run, not from when the config or the
+    backend was made (``None``: no bound beyond ``timeout`` times the
+    tries); ``backoff`` and ``max_backoff`` shape the waits between tries
+    (the server's ``Retry-After`` is honoured up to ``max_backoff``, and no
+    wait is longer).  Invalid values, of the wrong type too, raise
     :class:`~delta.errors.LLMConfigurationError`.
     """
 
@@ -69,24 +72,37 @@ class LLMConfig:
         problems: list[str] = []
         if not isinstance(self.model, str) or not self.model.strip():
             problems.append("model must be a litellm model string, e.g. 'openai/gpt-4o'")
-        if self.api_base is not None and not self.api_base.startswith(("http://", "https://")):
-            problems.append(f"api_base must be an http(s) URL, not {self.api_base!r}")
-        if self.api_key_env is not None and not self.api_key_env.strip():
+        if self.api_base is not None and not (
+            isinstance(self.api_base, str) and self.api_base.startswith(("http://", "https://"))
+        ):
+            shown = redact_url(self.api_base) if isinstance(self.api_base, str) else self.api_base
+            problems.append(f"api_base must be an http(s) URL, not {shown!r}")
+        if self.api_key_env is not None and not (
+            isinstance(self.api_key_env, str) and self.api_key_env.strip()
+        ):
             problems.append("api_key_env must name an environment variable")
         if self.temperature is not None and not (
-            math.isfinite(self.temperature) and 0 <= self.temperature <= 2
+            _is_number(self.temperature)
+            and math.isfinite(self.temperature)
+            and 0 <= self.temperature <= 2
         ):
-            problems.append(f"temperature must be between 0 and 2, not {self.temperature!r}")
-        if self.max_tokens is not None and self.max_tokens < 1:
-            problems.append(f"max_tokens must be >= 1, not {self.max_tokens!r}")
-        if not (math.isfinite(self.timeout) and self.timeout > 0):
-            problems.append(f"timeout must be > 0 seconds, not {self.timeout!r}")
-        if self.max_retries < 0:
-            problems.append(f"max_retries must be >= 0, not {self.max_retries!r}")
-        if self.deadline is not None and not (math.isfinite(self.deadline) and self.deadline > 0):
-            problems.append(f"deadline must be > 0 seconds, not {self.deadline!r}")
-        if self.backoff < 0 or self.max_backoff < 0:
-            problems.append("backoff and max_backoff must be >= 0")
+            problems.append(
+                f"temperature must be between 0 and 2 (a number), not {self.temperature!r}"
+            )
+        if self.max_tokens is not None and not (_is_int(self.max_tokens) and self.max_tokens >= 1):
+            problems.append(f"max_tokens must be >= 1 (an integer), not {self.max_tokens!r}")
+        for problem in (
+            seconds_problem("timeout", self.timeout),
+            None
+            if self.deadline is None
+            else seconds_problem("deadline", self.deadline, most=math.inf),
+            seconds_problem("backoff", self.backoff, positive=False),
+            seconds_problem("max_backoff", self.max_backoff, positive=False, most=MAX_SECONDS),
+        ):
+            if problem is not None:
+                problems.append(problem)
+        if not (_is_int(self.max_retries) and self.max_retries >= 0):
+            problems.append(f"max_retries must be >= 0 (an integer), not {self.max_retries!r}")
         if problems:
             raise LLMConfigurationError("invalid LLM settings: " + "; ".join(problems))
 
@@ -105,7 +121,13 @@ class LLMConfig:
         return Deadline(self.deadline) if self.deadline is not None else None
 
     def backend(self, *, deadline: Deadline | None = None) -> LiteLLMBackend:
-        """The backend; ``deadline`` (default: one started now, if :attr:`deadline` is set)."""
+        """The backend.
+
+        ``deadline`` is a shared :class:`~delta.llm.Deadline`; without it the
+        backend keeps :attr:`deadline` seconds and starts a fresh deadline for
+        each run (:meth:`LiteLLMBackend.start_run`), so one backend (or one
+        ``Pipeline.delta(config)``) serves many runs.
+        """
         return LiteLLMBackend(
             self.model,
             max_retries=self.max_retries,
@@ -114,17 +136,29 @@ class LLMConfig:
             timeout=self.timeout,
             api_base=self.api_base,
             api_key_env=self.api_key_env,
-            deadline=deadline if deadline is not None else self.start_deadline(),
+            deadline=deadline if deadline is not None else self.deadline,
             **self.options,
         )
 
     def factory(self, *, deadline: Deadline | None = None) -> BackendFactory:
-        """A picklable callable that builds one backend per call, all sharing one deadline."""
+        """A picklable callable that builds one backend per call, all sharing one deadline.
+
+        The deadline (``deadline``, or :attr:`deadline` seconds started now)
+        bounds the whole experiment the factory serves (``delta eval
+        --deadline``); make a new factory for each experiment.
+        """
         return BackendFactory(self, deadline if deadline is not None else self.start_deadline())
 
+    def __repr__(self) -> str:
+        shown = {**asdict(self), "api_base": redact_url(self.api_base)}
+        return f"LLMConfig({', '.join(f'{k}={v!r}' for k, v in shown.items())})"
+
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dictionary (no secret: the key's variable name only)."""
-        return asdict(self)
+        """A JSON-ready dictionary (no secret: the key's variable name only, and the URL's
+        credentials shown as ``***``)."""
+        out = asdict(self)
+        out["api_base"] = redact_url(self.api_base)
+        return out
 
 
 class BackendFactory:
@@ -144,3 +178,11 @@ class BackendFactory:
 
     def __repr__(self) -> str:
         return f"BackendFactory({self.config!r})"
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)

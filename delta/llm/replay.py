@@ -9,12 +9,22 @@ from __future__ import annotations
 
 import os
 import threading
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
 from delta.errors import LLMConfigurationError, LLMError, ReplayMissError
-from delta.llm.base import BaseBackend, CallRecord, Completion, LLMBackend, Request, forward
+from delta.llm.base import (
+    BaseBackend,
+    CallRecord,
+    Completion,
+    Deadline,
+    LLMBackend,
+    Request,
+    forward,
+    start_run,
+)
 from delta.llm.transcript import TRANSCRIPT_FILE, Transcript, read_transcript
 
 __all__ = ["RECORD_FILE", "ReplayBackend", "ReplayMode"]
@@ -51,8 +61,13 @@ class ReplayBackend(BaseBackend):
     messages, the answer-shaping options (not the API key or other transport
     settings), the stage, the trial and the attempt - so trials at
     temperature > 0 stay distinct.  When one key was recorded several times
-    the answers are replayed in order; once they are used up the last one is
-    repeated in ``"replay"`` mode and ``inner`` is asked in ``"auto"`` mode.
+    the answers are replayed in order; once they are used up, a further
+    occurrence raises :class:`~delta.errors.ReplayMissError` in ``"replay"``
+    mode (naming the stage and the call, and how many times the request was
+    recorded), or, with ``repeat_last=True``, gets the last recorded answer
+    again; in ``"auto"`` mode ``inner`` is asked.  :meth:`unused` lists the
+    recorded calls a replay has not used, and :meth:`warn_unused` reports
+    them (``delta run --replay`` does at the end of the run).
 
     Without ``inner`` give ``model`` (and the ``defaults`` the recording was
     made with), or use :meth:`from_recording`, which takes both from the
@@ -68,6 +83,7 @@ class ReplayBackend(BaseBackend):
         mode: ReplayMode = "auto",
         model: str | None = None,
         defaults: Mapping[str, Any] | None = None,
+        repeat_last: bool = False,
     ) -> None:
         if mode not in ("record", "replay", "auto"):
             raise LLMConfigurationError(f"unknown replay mode {mode!r} (record, replay or auto)")
@@ -77,8 +93,12 @@ class ReplayBackend(BaseBackend):
         """The transcript that is read and appended to."""
         self.mode: ReplayMode = mode
         self.inner = inner
+        self.repeat_last = repeat_last
+        """In ``"replay"`` mode, answer a request recorded fewer times than asked with its
+        last recorded answer instead of raising :class:`~delta.errors.ReplayMissError`."""
         self._index: dict[str, list[CallRecord]] = {}
         self._records: list[CallRecord] = []
+        self._loaded: list[CallRecord] = []
         self._seen: dict[str, int] = {}
         self._calls_made = 0
         self._state_lock = threading.Lock()
@@ -90,7 +110,9 @@ class ReplayBackend(BaseBackend):
         super().__init__(self._model_name(model, inner), defaults)
 
     @classmethod
-    def from_recording(cls, path: str | os.PathLike[str]) -> ReplayBackend:
+    def from_recording(
+        cls, path: str | os.PathLike[str], *, repeat_last: bool = False
+    ) -> ReplayBackend:
         """A ``"replay"`` backend with the model and the options of the recording.
 
         Raises :class:`~delta.errors.LLMConfigurationError` when the file does
@@ -110,7 +132,13 @@ class ReplayBackend(BaseBackend):
                 f"{file} holds calls with several models or options ({', '.join(models)}); "
                 "build ReplayBackend(path, mode='replay', model=..., defaults=...)"
             )
-        return cls(file, mode="replay", model=models[0], defaults=dict(records[0].options))
+        return cls(
+            file,
+            mode="replay",
+            model=models[0],
+            defaults=dict(records[0].options),
+            repeat_last=repeat_last,
+        )
 
     # -- set-up ------------------------------------------------------------------
 
@@ -139,6 +167,7 @@ class ReplayBackend(BaseBackend):
         for record in read_transcript(self.file):
             self._index.setdefault(record.key, []).append(record)
             self._records.append(record)
+            self._loaded.append(record)
 
     # -- calls -------------------------------------------------------------------
 
@@ -163,6 +192,13 @@ class ReplayBackend(BaseBackend):
             self._seen[key] = seen + 1
             entries = list(self._index.get(key, ()))
         if self.mode == "replay" and entries:
+            if seen >= len(entries) and not self.repeat_last:
+                raise ReplayMissError(
+                    self._exhausted_message(request, call, len(entries), seen + 1),
+                    stage=request.stage,
+                    key=key,
+                    call=call,
+                )
             entry = entries[min(seen, len(entries) - 1)]
             if entry.error is not None:
                 raise entry.exception()
@@ -197,6 +233,42 @@ class ReplayBackend(BaseBackend):
             answered = [e for e in self._index.get(record.key, ()) if e.error is None]
             self._seen[record.key] = max(self._seen.get(record.key, 0), len(answered))
 
+    def start_run(self) -> Deadline | None:
+        """The inner backend's :meth:`~delta.llm.BaseBackend.start_run` (``None`` without one)."""
+        return start_run(self.inner) if self.inner is not None else None
+
+    def unused(self) -> list[CallRecord]:
+        """The recorded calls (loaded from the file) that no request has replayed yet, in order.
+
+        In ``"auto"`` mode a recorded failure is never replayed, so it is not counted.
+        """
+        with self._state_lock:
+            order = {id(r): i for i, r in enumerate(self._loaded)}
+            out: list[CallRecord] = []
+            for key, entries in self._index.items():
+                replayable = [
+                    e
+                    for e in entries
+                    if id(e) in order and (e.error is None or self.mode == "replay")
+                ]
+                out += replayable[self._seen.get(key, 0) :]
+            return sorted(out, key=lambda r: order[id(r)])
+
+    def warn_unused(self) -> int:
+        """Warn (:class:`~delta.llm.LLMWarning`) about the recorded calls not replayed; their count."""
+        left = self.unused()
+        if left:
+            from delta.llm.config import LLMWarning
+
+            stages = sorted({str(r.stage) for r in left})
+            warnings.warn(
+                f"{len(left)} recorded LLM call(s) of {self.file} were not used by this replay "
+                f"(stages: {', '.join(stages)}); the run made fewer calls than the recording",
+                LLMWarning,
+                stacklevel=2,
+            )
+        return len(left)
+
     def close(self) -> None:
         """Close the recording file (a later recorded call opens it again)."""
         with self._state_lock:
@@ -205,6 +277,15 @@ class ReplayBackend(BaseBackend):
                 self._writer = None
 
     # -- a request that was not recorded -----------------------------------------
+
+    def _exhausted_message(self, request: Request, call: int, recorded: int, nth: int) -> str:
+        return (
+            f"replay of {self.file}: call {call} (stage {request.stage!r}, attempt "
+            f"{request.attempt}, trial {request.trial}, request {request.key[:16]}) is occurrence "
+            f"{nth} of a request the recording holds {recorded} time(s); the run makes more "
+            "calls than the recorded one did (ReplayBackend(..., repeat_last=True) repeats the "
+            "last answer instead)"
+        )
 
     def _miss_message(self, request: Request, call: int) -> str:
         where = (
