@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+import types
 import typing
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -588,6 +589,14 @@ class Pipeline:
         run: no stage starts after it (the run ends with
         :class:`~delta.errors.LLMDeadlineError`, outcome ``llm_error``) and
         every LLM call ends by it; a planning stage runs to its own time limit.
+
+        Each stage's result is checked against its ``run()`` annotation: an
+        instance of the declared dataclass, or a mapping with every declared
+        field, each holding a value of its declared class.  A :class:`~delta.errors.PipelineError` while a
+        stage runs (a result without a declared output, a stage setting the
+        input cannot meet such as a prompt budget too small for one room) is
+        raised, not recorded as an outcome: the configuration or the plug-in
+        is at fault, not the model.
         """
         inputs = {k: v for k, v in inputs.items() if v is not None}
         task = inputs.get("task")
@@ -598,7 +607,7 @@ class Pipeline:
                 if name not in inputs and value is not None:
                     inputs[name] = value
         self.check(inputs)
-        limit = Deadline(deadline) if isinstance(deadline, int | float) else deadline
+        limit = Deadline.for_run(deadline, self.llm)
         out_dir = Path(run_dir) if run_dir is not None else None
         if out_dir is not None:
             out_dir.mkdir(parents=True, exist_ok=True)
@@ -643,7 +652,7 @@ class Pipeline:
                             attempts=0,
                         )
                     produced = stage.run(ctx, **kwargs)
-                    values = _outputs_of(produced, spec)
+                    values = _outputs_of(produced, spec, stage)
                     artifacts.update(values)
                     record.outputs = list(values)
                     record.status = "ok"
@@ -657,8 +666,10 @@ class Pipeline:
                     failed, error, caught = stage.name, str(e), e
                     outcome = Outcome.LLM_ERROR
                     record.status, record.check, record.error = "failed", outcome.value, str(e)
-                except SandboxError:
-                    # No OS isolation here: the machine's fault, not the model's. Not an
+                except (SandboxError, PipelineError):
+                    # No OS isolation here, a stage that breaks its contract, or a setting
+                    # the input cannot meet (a prompt budget too small for one room): the
+                    # fault of the machine or of the configuration, not the model's. Not an
                     # outcome of the run (an evaluation would blame the model): raised.
                     raise
                 except DeltaError as e:
@@ -726,15 +737,65 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def _outputs_of(produced: Any, spec: StageSpec) -> dict[str, Any]:
+def _outputs_of(produced: Any, spec: StageSpec, stage: Stage[Any]) -> dict[str, Any]:
+    """A stage's result as its outputs, checked against what its ``run()`` declares.
+
+    The result must be an instance of the declared output dataclass, or a
+    mapping (or another dataclass) with every declared field; each declared
+    field must hold a value of its declared type (classes are compared, not
+    the arguments of generics).  Raises :class:`~delta.errors.PipelineError`
+    naming the stage and every missing or mistyped field.
+    """
+    label = f"stage {stage.name!r} ({type(stage).__name__})"
+    declared = spec.output_type
     if dataclasses.is_dataclass(produced) and not isinstance(produced, type):
-        return {f.name: getattr(produced, f.name) for f in dataclasses.fields(produced)}
-    if isinstance(produced, Mapping):
-        return dict(produced)
-    raise PipelineError(
-        f"stage {spec.name!r} returned {type(produced).__name__}; it must return the dataclass "
-        "named in its run() annotation"
-    )
+        values = {f.name: getattr(produced, f.name) for f in dataclasses.fields(produced)}
+    elif isinstance(produced, Mapping):
+        values = dict(produced)
+    else:
+        want = "the dataclass named in its run() annotation"
+        if declared is not None:
+            want = declared.__name__
+        raise PipelineError(
+            f"{label} returned {type(produced).__name__}; it must return {want} "
+            "(or a mapping of its fields)"
+        )
+    if declared is None:
+        return values
+    problems: list[str] = []
+    missing = [name for name in spec.outputs if name not in values]
+    if missing:
+        problems.append(
+            f"no {', '.join(repr(m) for m in missing)} "
+            f"(its run() declares {declared.__name__} with {', '.join(spec.outputs)})"
+        )
+    for name, want_type in spec.outputs.items():
+        if name in values and not _fits(values[name], want_type):
+            problems.append(f"{name!r} is {type(values[name]).__name__}, not {_tname(want_type)}")
+    if problems:
+        raise PipelineError(f"{label} returned a wrong result: " + "; ".join(problems))
+    return values
+
+
+def _fits(value: Any, want: Any) -> bool:
+    """Whether ``value`` is of the declared type ``want`` (the class only, for generics)."""
+    want = _strip_annotated(want)
+    if want is Any:
+        return True
+    if want is None or want is type(None):
+        return value is None
+    if _is_union(want):
+        return any(_fits(value, member) for member in typing.get_args(want))
+    origin = typing.get_origin(want)
+    if origin is typing.Literal:
+        return value in typing.get_args(want)
+    cls = want if origin is None else origin
+    if not isinstance(cls, type):
+        return True  # a TypeVar, a NewType, a forward reference: nothing to test
+    try:
+        return isinstance(value, cls)
+    except TypeError:  # e.g. a protocol that is not runtime-checkable
+        return True
 
 
 def _outcome(check: str) -> Outcome:
@@ -754,22 +815,102 @@ def _mismatch(label: str, verb: str, name: str, want: Any, have: tuple[Any, str]
 
 
 def _tname(t: Any) -> str:
-    return getattr(t, "__name__", None) or str(t)
+    """A type as written in an annotation (``SceneGraph``, ``dict[str, Any]``, ``Domain | None``)."""
+    if t is Any:
+        return "Any"
+    if t is type(None) or t is None:
+        return "None"
+    if _is_union(t):
+        return " | ".join(_tname(a) for a in typing.get_args(t))
+    origin = typing.get_origin(t)
+    args = typing.get_args(t)
+    if origin is not None and args:
+        shown = [
+            "[" + ", ".join(_tname(x) for x in a) + "]" if isinstance(a, list) else _tname(a)
+            for a in args
+        ]
+        return f"{_tname(origin)}[{', '.join(shown)}]"
+    if a_name := getattr(t, "__name__", None):
+        return str(a_name)
+    return "..." if t is Ellipsis else str(t)
+
+
+def _is_union(t: Any) -> bool:
+    origin = typing.get_origin(t)
+    return origin is typing.Union or origin is types.UnionType
+
+
+def _strip_annotated(t: Any) -> Any:
+    while typing.get_origin(t) is typing.Annotated:
+        t = typing.get_args(t)[0]
+    return t
 
 
 def _compatible(have: Any, want: Any) -> bool:
-    """Loose type compatibility: only concrete classes are compared."""
-    if have is Any or want is Any:
+    """Whether what is declared as ``have`` may be passed where ``want`` is declared.
+
+    ``Any`` fits everything.  A union fits when every member fits (so
+    ``Domain | None`` fits ``Domain | None`` but not ``Domain``); a value fits
+    a union when it fits a member.  Generics compare their classes
+    (``typing.get_origin``) and, where both give them, their arguments
+    (``list[str]`` does not fit ``list[int]``).  What cannot be compared
+    statically (type variables, forward references, protocols that are not
+    runtime-checkable) fits; the outputs are checked again when the stage
+    has run.
+    """
+    have, want = _strip_annotated(have), _strip_annotated(want)
+    if have is Any or want is Any or have == want:
         return True
-    origin = typing.get_origin(want)
-    if origin is typing.Union or str(origin) == "<class 'types.UnionType'>":
-        return any(_compatible(have, a) for a in typing.get_args(want))
-    if want is type(None):
-        return have is type(None)
-    if isinstance(have, type) and isinstance(want, type):
-        return issubclass(have, want)
-    if isinstance(have, type) and isinstance(origin, type):
-        return issubclass(have, origin)
+    if have is None:
+        have = type(None)
+    if want is None:
+        want = type(None)
+    if _is_union(have):
+        return all(_compatible(member, want) for member in typing.get_args(have))
+    if _is_union(want):
+        return any(_compatible(have, member) for member in typing.get_args(want))
+    h_origin, w_origin = typing.get_origin(have), typing.get_origin(want)
+    if h_origin is typing.Literal:
+        if w_origin is typing.Literal:
+            return set(typing.get_args(have)) <= set(typing.get_args(want))
+        return all(_compatible(type(v), want) for v in typing.get_args(have))
+    if w_origin is typing.Literal:
+        return True  # a str may or may not be one of the literals: checked when it runs
+    if have is type(None) or want is type(None):
+        return want is object
+    h_cls = have if h_origin is None else h_origin
+    w_cls = want if w_origin is None else w_origin
+    # Test the classes, never the aliases: on Python 3.10 isinstance(list[str], type) is true
+    # and issubclass(list[str], ...) raises TypeError.
+    if not (isinstance(h_cls, type) and isinstance(w_cls, type)):
+        return True  # a TypeVar, a NewType, a forward reference: nothing to compare
+    try:
+        if not issubclass(h_cls, w_cls):
+            return False
+    except TypeError:  # e.g. a protocol that is not runtime-checkable
+        return True
+    return _args_compatible(typing.get_args(have), typing.get_args(want))
+
+
+def _args_compatible(have: tuple[Any, ...], want: tuple[Any, ...]) -> bool:
+    """The arguments of two generics whose classes fit (missing arguments mean ``Any``)."""
+    if not have or not want:
+        return True
+    if Ellipsis in have or Ellipsis in want:  # tuple[X, ...]: every element type must fit
+        h_items = [a for a in have if a is not Ellipsis]
+        w_items = [a for a in want if a is not Ellipsis]
+        return all(_compatible(h, w) for h in h_items for w in w_items)
+    if len(have) != len(want):
+        return True  # different generics (a subclass with other parameters): not comparable
+    for h, w in zip(have, want, strict=True):
+        if isinstance(h, list) or isinstance(w, list):  # Callable[[args], result]
+            both = isinstance(h, list) and isinstance(w, list) and len(h) == len(w)
+            # parameters are contravariant
+            if both and not all(_compatible(wa, ha) for ha, wa in zip(h, w, strict=True)):
+                return False
+            continue
+        if not _compatible(h, w):
+            return False
     return True
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,12 +17,14 @@ import pytest
 from delta import datasets
 from delta.cli import main
 from delta.datasets.building import make_building
-from delta.errors import DatasetError
+from delta.errors import DatasetError, LLMError, PipelineError
 from delta.llm import ScriptedBackend
 from delta.llm.base import Message
+from delta.pddl.writer import to_pddl
 from delta.pipeline import Pipeline
 from delta.planning.grounding import ground
 from delta.scene import SceneGraph, compile_problem, count_tokens, load_scene
+from delta.scene.mapping import AttributeMapping
 from delta.stages import AutoDecomposition, SceneGraphPruning, StageContext
 from delta.stages.relevance import relevant_objects
 
@@ -218,13 +220,17 @@ def test_prompts_stay_under_the_budget_at_1000_rooms(house: SceneGraph) -> None:
     result, sizes = _scripted_pruning(scene, relevant, budget)
     assert result.ok, result.error
     assert count_tokens(scene.to_prompt_text()) > 10 * budget  # far over it as a whole
-    assert len(sizes) > 2 and max(sizes) <= budget
+    assert max(sizes) <= budget
     assert relevant <= set(result["kept_items"])
     pruned = result["pruned_scene"]
     assert len(pruned.rooms) < 20 and count_tokens(pruned.to_prompt_text()) < budget
     record = result.trace.stage("scene_graph_pruning")
     assert record is not None
     assert any("choosing rooms first" in e for e in record.events)
+    # what docs/pipeline.md says: four rooms calls and one items call
+    assert sum(e.startswith("rooms part ") for e in record.events) == 4
+    assert sum(e.startswith("items part ") for e in record.events) == 1
+    assert len(sizes) == 5
     assert sum("prompt of" in e for e in record.events) == len(sizes)
     # every call's prompt size is in the transcript lines of the trace too
     assert all(c.get("prompt_tokens") for c in record.llm_calls)
@@ -249,10 +255,39 @@ def test_small_scene_is_one_call_under_the_budget(house: SceneGraph) -> None:
     assert result["pruned_scene"].room_names() == house.room_names()  # rooms untouched
 
 
-def test_a_budget_too_small_for_one_room_is_a_clear_failure(house: SceneGraph) -> None:
-    result, _ = _scripted_pruning(make_building(house, 2), set(), 50)
-    assert not result.ok and result.failed_stage == "scene_graph_pruning"
-    assert "raise the budget" in (result.error or "")
+def test_a_budget_under_the_fixed_part_of_the_prompt_says_so(house: SceneGraph) -> None:
+    with pytest.raises(PipelineError, match=r"fixed part of the prompt .* alone has \d+ tokens"):
+        _scripted_pruning(make_building(house, 2), set(), 50)
+
+
+def test_a_budget_too_small_for_one_room_is_a_configuration_error(house: SceneGraph) -> None:
+    scene = make_building(house, 2)
+    with pytest.raises(PipelineError) as info:
+        _scripted_pruning(scene, set(), 50)
+    found = re.search(r"alone has (\d+) tokens", str(info.value))
+    assert found is not None
+    fixed = int(found.group(1))
+    # the fixed part fits, one room does not: the error names the room and what it needs
+    with pytest.raises(
+        PipelineError, match=r"rooms step's prompt showing room 'foyer' alone has \d+ tokens"
+    ) as info:
+        _scripted_pruning(scene, set(), fixed + 1)
+    assert not isinstance(info.value, LLMError) and "raise the budget" in str(info.value)
+
+
+def test_run_reports_a_small_budget_as_a_configuration_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    inst = datasets.load(scene="cloverdale", task="pc")
+    answers = tmp_path / "answers.json"
+    domain = "```pddl\n" + to_pddl(inst.domain) + "\n```"
+    answers.write_text(json.dumps({"domain_generation": [domain]}), encoding="utf-8")
+    code = main(["run", "--scene", "cloverdale", "--task", "pc",
+                 "--model", f"scripted:{answers}", "--prompt-budget", "50"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 1  # not 3, the exit code of an LLM error
+    assert "LLM error" not in err
+    assert "fixed part of the prompt (instructions, goal and domain knowledge)" in err
 
 
 def test_run_refuses_a_non_positive_budget(capsys: pytest.CaptureFixture[str]) -> None:
@@ -273,3 +308,170 @@ def test_lookahead_trials_are_bounded_by_the_node_budget() -> None:
     assert calls > 0 and expanded <= calls * 4
     assert any(e.startswith("grounded once:") for e in ctx.events)
     assert len(out.subgoals) == 7  # the orderings do not need the trials
+
+
+# -- the rooms step: what the goal names stays, neighbours count, nothing is not an answer ------
+
+_PART_ROOMS = re.compile(r"^  ([A-Za-z0-9_]+): \{.*neighbor: \[([^\]]*)\]", re.M)
+
+
+def _parts_script(
+    rooms_answer: Callable[[dict[str, list[str]], int], list[str]],
+    items: set[str] = frozenset(),  # type: ignore[assignment]
+) -> Callable[[Sequence[Message], str | None, int], str]:
+    """A script: ``rooms_answer(shown rooms -> their neighbours, attempt)`` in the rooms step,
+    the ``items`` shown in the items step."""
+
+    def script(messages: Sequence[Message], stage: str | None, attempt: int) -> str:
+        text = messages[-1].content if attempt == 0 else messages[1].content
+        if "items hidden" in text:
+            shown = {m.group(1): m.group(2).split(", ") for m in _PART_ROOMS.finditer(text)}
+            return json.dumps(rooms_answer(shown, attempt))
+        names = set(re.findall(r"([A-Za-z0-9_]+): \{", text))
+        return json.dumps(sorted(items & names))
+
+    return script
+
+
+def _prune(scene: SceneGraph, script: Any, budget: int, goal: str, **inputs: Any) -> Any:
+    stage = SceneGraphPruning(prompt_budget=budget)
+    return Pipeline([stage], llm=ScriptedBackend(script)).run(scene=scene, goal=goal, **inputs)
+
+
+_FAR_GOAL = "Tidy up a little."
+
+
+def test_an_empty_choice_of_rooms_goes_back_for_repair(house: SceneGraph) -> None:
+    """Every part answered ``[]``: the last part's answer fails a check and is repaired."""
+    scene = make_building(house, 10)
+    repaired: list[str] = []
+
+    def rooms(shown: dict[str, list[str]], attempt: int) -> list[str]:
+        if attempt == 0:
+            return []
+        repaired[:] = sorted(shown)[:1]
+        return list(repaired)
+
+    result = _prune(scene, _parts_script(rooms), 1500, _FAR_GOAL)
+    assert result.ok, result.error
+    record = result.trace.stage("scene_graph_pruning")
+    assert record is not None
+    failed = [a for a in record.attempts if a["failures"]]
+    assert len(failed) == 1 and failed[0]["failures"][0]["check"] == "parse_error"
+    assert "no room was chosen in any of the" in failed[0]["failures"][0]["message"]
+    assert repaired and repaired[0] in result["pruned_scene"].room_names()
+
+
+def test_no_room_chosen_at_all_fails_the_stage(house: SceneGraph) -> None:
+    result = _prune(make_building(house, 10), _parts_script(lambda shown, a: []), 1500, _FAR_GOAL)
+    assert not result.ok and result.failed_stage == "scene_graph_pruning"
+    assert result.outcome.value == "parse_error"
+    assert "no room was chosen" in (result.error or "")
+
+
+def test_rooms_the_goal_names_are_kept_when_the_answer_leaves_them_out(
+    house: SceneGraph,
+) -> None:
+    scene = make_building(house, 10)
+    script = _parts_script(lambda shown, a: sorted({"office"} & set(shown)))
+    without = _prune(scene, script, 1500, _FAR_GOAL)
+    assert without.ok, without.error
+    far = next(r for r in house.room_names() if r not in without["pruned_scene"].room_names())
+    goal = f"Tidy up the {far.replace('_', ' ')} a little."
+    result = _prune(scene, script, 1500, goal)
+    assert result.ok, result.error
+    assert far in result["pruned_scene"].room_names()
+    record = result.trace.stage("scene_graph_pruning")
+    assert record is not None
+    assert any(e.startswith("added rooms the goal") and far in e for e in record.events)
+
+
+def test_rooms_the_mapping_names_are_kept(house: SceneGraph) -> None:
+    scene = make_building(house, 10)
+    far = "office_c7"
+    mapping = AttributeMapping(extra_init=[f"(charger_at {far})"])
+    script = _parts_script(lambda shown, a: sorted({"office"} & set(shown)))
+    assert far not in _prune(scene, script, 1500, _FAR_GOAL)["pruned_scene"].room_names()
+    result = _prune(scene, script, 1500, _FAR_GOAL, mapping=mapping)
+    assert result.ok, result.error
+    assert far in result["pruned_scene"].room_names()
+
+
+def test_a_neighbour_shown_in_a_part_may_be_chosen_there(house: SceneGraph) -> None:
+    scene = make_building(house, 10)
+    picked: list[str] = []
+
+    def rooms(shown: dict[str, list[str]], attempt: int) -> list[str]:
+        if picked:
+            return []
+        outside = sorted({n for ns in shown.values() for n in ns} - set(shown))
+        picked.extend(outside[:1])  # a room of another part, shown here as a neighbour
+        return list(picked)
+
+    result = _prune(scene, _parts_script(rooms), 1500, _FAR_GOAL)
+    assert picked, "no part showed a neighbour from another part"
+    assert result.ok, result.error
+    assert picked[0] in result["pruned_scene"].room_names()
+
+
+# -- names are matched without regard to case ---------------------------------------------------
+
+
+def _mixed_case_scene(*, twin: bool = False) -> SceneGraph:
+    thing = {"accessible": True, "affordance": ["pick", "drop"], "state": "free"}
+    rooms: dict[str, Any] = {}
+    names = ["Kitchen", "Hall", "Garage", "Attic"]
+    for k, room in enumerate(names):
+        stuff = {f"Thing_{k}_{i}": dict(thing) for i in range(12)}
+        rooms[room] = {"items": stuff, "neighbor": [n for n in names if n != room]}
+    rooms["Kitchen"]["items"]["Mop"] = dict(thing)
+    if twin:
+        rooms["Kitchen"]["items"]["mop"] = dict(thing)
+    return load_scene(
+        {"name": "mixed", "rooms": rooms,
+         "agent": {"name": "robot", "position": "Hall", "state": "hand-free"}}
+    )  # fmt: skip
+
+
+def test_mixed_case_items_are_matched_and_spelled_as_in_the_scene() -> None:
+    scene = _mixed_case_scene()
+    stage = SceneGraphPruning(keep_goal_items=False)
+    result = Pipeline([stage], llm=ScriptedBackend(['["mop", "THING_1_3"]'])).run(
+        scene=scene, goal="Clean the floor."
+    )
+    assert result.ok, result.error
+    assert result["kept_items"] == ["Mop", "Thing_1_3"]
+    assert set(result["pruned_scene"].item_names()) == {"Mop", "Thing_1_3"}
+
+
+def test_the_goal_names_mixed_case_items_too() -> None:
+    result = Pipeline([SceneGraphPruning()], llm=ScriptedBackend(["[]"])).run(
+        scene=_mixed_case_scene(), goal="Bring the mop to the hall."
+    )
+    assert result.ok, result.error
+    assert result["kept_items"] == ["Mop"]
+
+
+def test_mixed_case_rooms_are_matched_in_the_rooms_step() -> None:
+    scene = _mixed_case_scene()
+    script = _parts_script(lambda shown, a: ["kitchen"], items={"Mop"})
+    result = _prune(scene, script, 1200, "Clean the floor.")
+    assert result.ok, result.error
+    record = result.trace.stage("scene_graph_pruning")
+    assert record is not None and any("choosing rooms first" in e for e in record.events)
+    assert "Kitchen" in result["pruned_scene"].room_names()
+    assert result["kept_items"] == ["Mop"]
+
+
+def test_a_name_that_matches_two_spellings_goes_back_for_repair() -> None:
+    scene = _mixed_case_scene(twin=True)
+    llm = ScriptedBackend(['["MOP"]', '["Mop"]'])
+    stage = SceneGraphPruning(keep_goal_items=False)
+    result = Pipeline([stage], llm=llm).run(scene=scene, goal="Clean the floor.")
+    assert result.ok, result.error
+    assert result["kept_items"] == ["Mop"]
+    record = result.trace.stage("scene_graph_pruning")
+    assert record is not None
+    (failure,) = record.attempts[0]["failures"]
+    assert failure["check"] == "hallucinated_object"
+    assert "MOP (Mop or mop)" in failure["message"]

@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Literal, Optional, Protocol, TypeVar
 
 import pytest
 
 from delta.errors import LLMServiceError, PipelineError, PipelineWiringError, StageError
 from delta.llm import Deadline, Message, ScriptedBackend
 from delta.outcomes import Outcome
-from delta.pipeline import Pipeline
+from delta.pddl.model import Domain, Problem
+from delta.pipeline import Pipeline, _compatible
+from delta.scene import SceneGraph
 from delta.stages import Stage, StageContext, check_stage
 
 
@@ -234,3 +238,209 @@ def test_the_transcript_is_written_as_the_calls_end(tmp_path: Path) -> None:
     llm = ScriptedBackend(["an answer"])
     Pipeline([Double(), AsksTheLLM(), Peek()], llm=llm).run(number=1, run_dir=tmp_path)
     assert seen == [1]  # the first call was on disk before the run ended
+
+
+# -- generic and union types are compared, not waved through ----------------------------------
+
+
+@dataclass
+class LooseScene:
+    pruned_scene: dict[str, Any]
+
+
+@dataclass
+class MaybeDomain:
+    domain: Domain | None
+
+
+@dataclass
+class Names:
+    names: list[str]
+
+
+class DictPruning(Stage[LooseScene]):
+    name = "dict_pruning"
+
+    def run(self, ctx: StageContext, *, number: int) -> LooseScene:
+        return LooseScene({"rooms": []})
+
+
+class NeedsScene(Stage[Described]):
+    name = "needs_scene"
+
+    def run(self, ctx: StageContext, *, pruned_scene: SceneGraph) -> Described:
+        return Described(pruned_scene.name)
+
+
+class MaybeDomainStage(Stage[MaybeDomain]):
+    name = "maybe_domain"
+
+    def run(self, ctx: StageContext, *, number: int) -> MaybeDomain:
+        return MaybeDomain(None)
+
+
+class NeedsDomain(Stage[Described]):
+    name = "needs_domain"
+
+    def run(self, ctx: StageContext, *, domain: Domain) -> Described:
+        return Described(domain.name)
+
+
+class TakesOptionalDomain(Stage[Described]):
+    name = "takes_optional_domain"
+
+    def run(self, ctx: StageContext, *, domain: Domain | None) -> Described:
+        return Described("none" if domain is None else domain.name)
+
+
+class NamesStage(Stage[Names]):
+    name = "names"
+
+    def run(self, ctx: StageContext, *, number: int) -> Names:
+        return Names([str(number)])
+
+
+class NeedsNumbers(Stage[Described]):
+    name = "needs_numbers"
+
+    def run(self, ctx: StageContext, *, names: list[int]) -> Described:
+        return Described(str(sum(names)))
+
+
+class NeedsSequence(Stage[Described]):
+    name = "needs_sequence"
+
+    def run(self, ctx: StageContext, *, names: Sequence[str]) -> Described:
+        return Described(",".join(names))
+
+
+@pytest.mark.parametrize(
+    ("have", "want"),
+    [
+        (dict[str, Any], SceneGraph),
+        (Domain | None, Problem),
+        (Domain | None, Domain),
+        (Optional[Domain], Domain),  # noqa: UP045  # the typing spelling too
+        (list[str], list[int]),
+        (dict[str, int], Mapping[str, str]),
+        (tuple[int, str], tuple[int, ...]),
+        (list[str], SceneGraph),
+        (type(None), Domain),
+        (Literal["a", "b"], int),
+    ],
+)
+def test_concrete_mismatches_are_incompatible(have: Any, want: Any) -> None:
+    assert not _compatible(have, want)
+
+
+@pytest.mark.parametrize(
+    ("have", "want"),
+    [
+        (Any, SceneGraph),
+        (dict[str, Any], Any),
+        (Domain | None, Domain | None),
+        (Domain, Domain | None),
+        (type(None), Domain | None),
+        (list[str], Sequence[str]),
+        (list[str], list),
+        (list, list[int]),
+        (dict[str, int], Mapping[str, Any]),
+        (tuple[int, int], tuple[int, ...]),
+        (Literal["a"], str),
+        (Literal["a"], Literal["a", "b"]),
+    ],
+)
+def test_compatible_types_stay_compatible(have: Any, want: Any) -> None:
+    assert _compatible(have, want)
+
+
+def test_types_that_cannot_be_compared_never_raise() -> None:
+    class Speaks(Protocol):  # not runtime-checkable: issubclass() would raise TypeError
+        def speak(self) -> str: ...
+
+    t = TypeVar("t")
+    for odd in (Speaks, t, list[str], Callable[[int], str], "SceneGraph", Sequence):
+        for other in (Speaks, t, list[int], SceneGraph, Callable[[str], str], int | None):
+            # a bool, never an exception
+            assert isinstance(_compatible(odd, other), bool)
+            assert isinstance(_compatible(other, odd), bool)
+    assert not _compatible(type(None), Speaks) and _compatible(Speaks, Speaks | None)
+
+
+def test_a_generic_output_does_not_feed_a_concrete_input() -> None:
+    with pytest.raises(
+        PipelineWiringError,
+        match=r"needs 'pruned_scene' of type SceneGraph, but stage 'dict_pruning' gives "
+        r"dict\[str, Any\]",
+    ):
+        Pipeline([DictPruning(), NeedsScene()])
+    with pytest.raises(PipelineWiringError, match=r"gives Domain \| None"):
+        Pipeline([MaybeDomainStage(), NeedsDomain()])
+    with pytest.raises(PipelineWiringError, match=r"of type list\[int\], but .* list\[str\]"):
+        Pipeline([NamesStage(), NeedsNumbers()])
+    # what fits still builds, and runs
+    assert Pipeline([MaybeDomainStage(), TakesOptionalDomain()]).run(number=1)["text"] == "none"
+    assert Pipeline([NamesStage(), NeedsSequence()]).run(number=7)["text"] == "7"
+
+
+# -- the outputs are checked when each stage has run ------------------------------------------
+
+
+class ReturnsAMappingWithoutTheField(Stage[Doubled]):
+    name = "double"
+
+    def run(self, ctx: StageContext, *, number: int) -> Doubled:
+        return {"doubled": number * 2}  # type: ignore[return-value]
+
+
+class ReturnsAMistypedField(Stage[Doubled]):
+    name = "double"
+
+    def run(self, ctx: StageContext, *, number: int) -> Doubled:
+        return Doubled(str(number))  # type: ignore[arg-type]
+
+
+class ReturnsAMapping(Stage[Doubled]):
+    name = "double"
+
+    def run(self, ctx: StageContext, *, number: int) -> Doubled:
+        return {"value": number * 2}  # type: ignore[return-value]
+
+
+class ReturnsANumber(Stage[Doubled]):
+    name = "double"
+
+    def run(self, ctx: StageContext, *, number: int) -> Doubled:
+        return number  # type: ignore[return-value]
+
+
+def test_a_result_without_a_declared_output_names_the_stage_and_field() -> None:
+    with pytest.raises(PipelineError, match=r"stage 'double' .* returned .*no 'value'") as info:
+        Pipeline([ReturnsAMappingWithoutTheField(), Describe()]).run(number=2)
+    assert type(info.value) is PipelineError  # not the next stage's TypeError
+
+
+def test_a_mistyped_output_names_the_stage_and_field() -> None:
+    with pytest.raises(PipelineError, match=r"stage 'double' .*'value' is str, not int"):
+        Pipeline([ReturnsAMistypedField(), Describe()]).run(number=2)
+    with pytest.raises(
+        PipelineError, match=r"stage 'double' .*returned int; it must return Doubled"
+    ):
+        Pipeline([ReturnsANumber(), Describe()]).run(number=2)
+
+
+def test_a_mapping_with_every_declared_output_is_accepted() -> None:
+    result = Pipeline([ReturnsAMapping(), Describe()]).run(number=2)
+    assert result.ok and result["text"] == "value=4!"
+
+
+class ReturnsAGeneric(Stage[Doubled]):
+    name = "returns_a_generic"
+
+    def run(self, ctx: StageContext, *, number: int) -> list[str]:  # type: ignore[override]
+        return [str(number)]
+
+
+def test_a_generic_return_annotation_is_a_wiring_error_not_a_bare_type_error() -> None:
+    with pytest.raises(PipelineWiringError, match=r"is a Stage\[Doubled\] but its run\(\)"):
+        Pipeline([ReturnsAGeneric()])

@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 from conftest import REFERENCE
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, Phase, event, given, seed, settings, target
 from hypothesis import strategies as st
 
 from delta.datasets import list_tasks, load, scenes_for
@@ -148,6 +148,7 @@ def houses(draw: st.DrawFn) -> dict[str, Any]:
         "scene": {"name": "random", "rooms": data,
                   "agent": {"name": "robot", "position": agent_room, "state": "hand-free"}},
         "goal": goal,
+        "goal_room": goal_room,
         "copies": draw(st.integers(1, 3)),
     }  # fmt: skip
 
@@ -158,25 +159,63 @@ def _optimum(inst: Any, scene: SceneGraph, goal: str) -> tuple[PlanStatus, float
     return res.status, (float(res.cost) if res.cost is not None else None)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
-@given(houses())
-def test_pruning_keeps_an_optimal_plan(case: dict[str, Any]) -> None:
+def _check_pruning(case: dict[str, Any]) -> str:
+    """Prune a random building and compare optima; what was compared (for ``event``)."""
     pc = load(scene="cloverdale", task="pc")
     building = make_building(load_scene(case["scene"]), case["copies"])
     task = SimpleNamespace(goal=case["goal"], mapping=pc.mapping)
-    pruned = RelevancePruning().run(
-        StageContext(stage="scene_graph_pruning"), scene=building, domain=pc.domain, task=task
-    ).pruned_scene
+    pruned = (
+        RelevancePruning()
+        .run(StageContext(stage="scene_graph_pruning"), scene=building, domain=pc.domain, task=task)
+        .pruned_scene
+    )
+    # the pruned scene keeps the agent's room and the goal's, and reaches every kept item
+    kept = set(pruned.room_names())
+    agent = building.agent
+    assert agent is not None and agent.position in kept
+    assert case["goal_room"] in kept, f"the goal's room {case['goal_room']} was pruned"
+    reachable = pruned.distances(agent.position)
+    for name in pruned.item_names():
+        assert pruned.locate(name).room in reachable, f"{name} cannot be reached"
     full_status, full_cost = _optimum(pc, building, case["goal"])
     if full_status is not PlanStatus.SOLVED_OPTIMALLY:
-        event(f"unpruned: {full_status.value}")
-        return
+        return f"unpruned: {full_status.value}"
     status, cost = _optimum(pc, pruned, case["goal"])
     assert status is not PlanStatus.UNSOLVABLE, "pruning made a solvable task unsolvable"
-    if status is PlanStatus.SOLVED_OPTIMALLY:
-        event("compared")
-        assert cost == full_cost, f"pruned optimum {cost}, unpruned {full_cost}"
-    assert len(pruned.rooms) <= len(building.rooms)
+    if status is not PlanStatus.SOLVED_OPTIMALLY:
+        return f"pruned: {status.value}"
+    assert cost == full_cost, f"pruned optimum {cost}, unpruned {full_cost}"
+    return "compared"
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@given(houses())
+def test_pruning_keeps_an_optimal_plan(case: dict[str, Any]) -> None:
+    what = _check_pruning(case)
+    event(what)  # the statistics (pytest --hypothesis-show-statistics) show vacuous runs
+    target(1.0 if what == "compared" else 0.0, label="optima compared")
+
+
+@pytest.mark.parametrize("fixed_seed", [1, 2, 3])
+def test_the_property_compares_optima_on_fixed_seeds(fixed_seed: int) -> None:
+    """The property test is not vacuous: on fixed seeds most examples compare two optima."""
+    seen: list[str] = []
+
+    @seed(fixed_seed)
+    @settings(
+        max_examples=10,
+        deadline=None,
+        database=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(houses())
+    def run(case: dict[str, Any]) -> None:
+        seen.append(_check_pruning(case))
+
+    run()
+    assert len(seen) >= 10
+    assert seen.count("compared") >= len(seen) // 2, seen
 
 
 def test_pruning_drops_the_copies_of_a_house_for_the_pc_task() -> None:

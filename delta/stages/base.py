@@ -180,14 +180,14 @@ class Stage(Generic[OutT]):
         if declared is not None:
             if ret is None:
                 ret = declared
-            elif not (isinstance(ret, type) and issubclass(ret, declared)):
+            elif not (_is_class(ret) and issubclass(ret, declared)):
                 raise PipelineWiringError(
                     f"stage {cls.__name__} is a Stage[{declared.__name__}] but its run() "
                     f"returns {getattr(ret, '__name__', ret)}"
                 )
         outputs: dict[str, Any] = {}
         output_type: type | None = None
-        if isinstance(ret, type) and dataclasses.is_dataclass(ret):
+        if _is_class(ret) and dataclasses.is_dataclass(ret):
             output_type = ret
             out_hints = typing.get_type_hints(ret)
             outputs = {f.name: out_hints.get(f.name, Any) for f in dataclasses.fields(ret)}
@@ -200,10 +200,15 @@ def declared_output(cls: type) -> type | None:
         for base in getattr(klass, "__orig_bases__", ()):
             if typing.get_origin(base) is Stage:
                 args = typing.get_args(base)
-                if args and isinstance(args[0], type):
+                if args and _is_class(args[0]):
                     return args[0]
                 return None
     return None
+
+
+def _is_class(t: Any) -> typing.TypeGuard[type]:
+    """A class, not a generic alias (on Python 3.10 ``isinstance(list[str], type)`` is true)."""
+    return isinstance(t, type) and typing.get_origin(t) is None
 
 
 @dataclass

@@ -17,15 +17,16 @@ from __future__ import annotations
 import difflib
 import json
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from delta.errors import Diagnostic, PlanFormatError, StageError
+from delta.errors import Diagnostic, PipelineError, PlanFormatError, StageError
 from delta.llm.base import Message
 from delta.outcomes import Outcome
 from delta.pddl.model import Domain
+from delta.scene.mapping import AttributeMapping
 from delta.scene.model import Room, SceneGraph
 from delta.stages.base import CheckFailure, Stage, StageContext
 from delta.stages.prompting import render_prompt
@@ -45,7 +46,11 @@ _FENCE = re.compile(r"```(?:json)?\s*(.*?)```", re.DOTALL | re.IGNORECASE)
 
 
 def parse_item_list(text: str) -> list[str]:
-    """Item names from an LLM answer: a JSON list (or ``{"items": [...]}``), else one per line."""
+    """Item names from an LLM answer: a JSON list (or ``{"items": [...]}``), else one per line.
+
+    The names keep the answer's spelling; the pruning checks match them to the
+    scene's names without regard to case.
+    """
     bodies = [m.group(1) for m in _FENCE.finditer(text)] or [text]
     for body in bodies:
         start = body.find("[")
@@ -56,18 +61,17 @@ def parse_item_list(text: str) -> list[str]:
             except json.JSONDecodeError:
                 data = None
             if isinstance(data, list) and all(isinstance(x, str) for x in data):
-                return [x.strip().lower() for x in data if x.strip()]
+                return [x.strip() for x in data if x.strip()]
         try:
             obj = json.loads(body)
         except json.JSONDecodeError:
             obj = None
         if isinstance(obj, dict) and isinstance(obj.get("items"), list):
-            return [str(x).strip().lower() for x in obj["items"] if str(x).strip()]
+            return [str(x).strip() for x in obj["items"] if str(x).strip()]
     names = [
-        re.sub(r"^[\s\-*\d.)]+", "", line).strip().strip("`'\",").lower()
-        for line in bodies[0].splitlines()
+        re.sub(r"^[\s\-*\d.)]+", "", line).strip().strip("`'\",") for line in bodies[0].splitlines()
     ]
-    names = [n for n in names if n and re.fullmatch(r"[a-z0-9_\-]+", n)]
+    names = [n for n in names if n and re.fullmatch(r"[A-Za-z0-9_\-]+", n)]
     if not names:
         raise PlanFormatError(
             diagnostics=[
@@ -134,14 +138,19 @@ class SceneGraphPruning(Stage[PruningOutput]):
         self.rooms_template = rooms_template
 
     def run(
-        self, ctx: StageContext, *, scene: SceneGraph, goal: str, domain_knowledge: str = ""
+        self,
+        ctx: StageContext,
+        *,
+        scene: SceneGraph,
+        goal: str,
+        domain_knowledge: str = "",
+        mapping: AttributeMapping | None = None,
     ) -> PruningOutput:
         """Ask for the relevant items, check they exist, prune."""
         if self.prompt_budget is not None and self.prompt_budget < 1:
-            raise StageError(
-                f"prompt_budget must be a positive number of tokens, not {self.prompt_budget}",
-                stage=self.name,
-                check=Outcome.LLM_ERROR.value,
+            raise PipelineError(
+                f"stage {self.name!r}: prompt_budget must be a positive number of tokens, "
+                f"not {self.prompt_budget}"
             )
         known = scene.item_names()
         messages = self._items_prompt(scene, goal, domain_knowledge)
@@ -152,13 +161,21 @@ class SceneGraphPruning(Stage[PruningOutput]):
         rooms: list[str] | None = None
         if budget is None or size <= budget:
             ctx.note(f"prompt of {size} tokens" + (f" (budget {budget})" if budget else ""))
-            keep = ctx.ask(messages, parse_item_list, checks=[_exist(known, "scene graph")])
+            items = _Names(known, "scene graph")
+            keep = items.resolve(ctx.ask(messages, parse_item_list, checks=[items.check]))
         else:
             ctx.note(
                 f"the scene's prompt has {size} tokens, over the budget of {budget}: "
                 "choosing rooms first, then their items"
             )
             chosen = self._choose_rooms(ctx, scene, goal, domain_knowledge, budget)
+            named = [r for r in _named_rooms(scene, goal, mapping) if r not in chosen]
+            if named:
+                ctx.note(
+                    "added rooms the goal or the mapping names but the answer left out: "
+                    + ", ".join(named)
+                )
+                chosen = [*chosen, *named]
             keep = self._choose_items(ctx, scene, chosen, goal, domain_knowledge, budget)
             terminals = set(chosen) | {scene.locate(n).room for n in keep}
             if scene.agent is not None:
@@ -167,7 +184,7 @@ class SceneGraphPruning(Stage[PruningOutput]):
             rooms = _connected(scene, terminals)
         if self.keep_goal_items:
             words = set(re.findall(r"[a-z0-9_]+", goal.lower()))
-            extra = [n for n in known if n in words and n not in keep]
+            extra = [n for n in known if n.lower() in words and n not in keep]
             if extra:
                 ctx.note("added items the goal names but the answer left out: " + ", ".join(extra))
                 keep = [*keep, *extra]
@@ -217,13 +234,31 @@ class SceneGraphPruning(Stage[PruningOutput]):
 
         chosen: list[str] = []
         groups = _split(scene.rooms, render, budget, what="rooms")
+
+        def something_chosen(names: list[str]) -> list[CheckFailure]:
+            if names or chosen:
+                return []
+            where = "here" if len(groups) == 1 else f"in any of the {len(groups)} parts"
+            return [
+                CheckFailure(
+                    Outcome.PARSE_ERROR,
+                    f"no room was chosen {where}: list the rooms shown that may hold what "
+                    "the goal needs, or lead to it",
+                )
+            ]
+
         for k, (group, messages) in enumerate(groups, start=1):
-            names = [r.name for r in group]
+            # a part shows its rooms and their neighbours (which may be in other parts)
+            shown = [r.name for r in group] + [n for r in group for n in r.neighbors]
+            rooms = _Names(shown, "rooms shown")
             ctx.note(
-                f"rooms part {k}/{len(groups)}: {len(names)} rooms, "
+                f"rooms part {k}/{len(groups)}: {len(group)} rooms, "
                 f"prompt of {_message_tokens(messages)} tokens"
             )
-            answer = ctx.ask(messages, parse_item_list, checks=[_exist(names, "rooms shown")])
+            checks = [rooms.check]
+            if k == len(groups):
+                checks.append(something_chosen)
+            answer = rooms.resolve(ctx.ask(messages, parse_item_list, checks=checks))
             chosen.extend(n for n in answer if n not in chosen)
         ctx.note(f"chose {len(chosen)} of {len(scene.rooms)} rooms: " + ", ".join(chosen[:20]))
         return chosen
@@ -245,39 +280,99 @@ class SceneGraphPruning(Stage[PruningOutput]):
             return self._items_prompt(_part(scene, group), goal, domain_knowledge)
 
         keep: list[str] = []
-        groups = _split(rooms, render, budget, what="items of the chosen rooms") if rooms else []
+        groups = _split(rooms, render, budget, what="items") if rooms else []
         for k, (group, messages) in enumerate(groups, start=1):
             shown = [it.name for r in group for it, _ in r.walk()]
             ctx.note(
                 f"items part {k}/{len(groups)}: {len(shown)} items in {len(group)} rooms, "
                 f"prompt of {_message_tokens(messages)} tokens"
             )
-            answer = ctx.ask(messages, parse_item_list, checks=[_exist(shown, "rooms shown")])
+            items = _Names(shown, "rooms shown")
+            answer = items.resolve(ctx.ask(messages, parse_item_list, checks=[items.check]))
             keep.extend(n for n in answer if n not in keep)
         return keep
 
 
-def _exist(known: list[str], where: str) -> Callable[[list[str]], list[CheckFailure]]:
-    """A check that every name of an answer is among ``known`` (with close-match hints)."""
-    known_set = set(known)
+class _Names:
+    """The names an answer may use, matched without regard to case.
 
-    def check(names: list[str]) -> list[CheckFailure]:
-        unknown = [n for n in names if n not in known_set]
-        if not unknown:
-            return []
-        hints = []
-        for n in unknown:
-            close = difflib.get_close_matches(n, known, n=1)
-            hints.append(f"{n} (did you mean {close[0]}?)" if close else n)
-        what = "items" if where == "scene graph" else "names"
-        return [
-            CheckFailure(
-                Outcome.HALLUCINATED_OBJECT,
-                f"these {what} are not in the {where}: " + ", ".join(hints),
+    :meth:`check` reports the names that match none of them (with close-match
+    hints) or, ignoring case, more than one; :meth:`resolve` gives the
+    others back in the scene's own spelling.
+    """
+
+    def __init__(self, known: Iterable[str], where: str) -> None:
+        self.known = list(dict.fromkeys(known))
+        self.where = where
+        self.exact = set(self.known)
+        self.by_lower: dict[str, list[str]] = {}
+        for n in self.known:
+            self.by_lower.setdefault(n.lower(), []).append(n)
+
+    def spellings(self, name: str) -> list[str]:
+        """The known names ``name`` stands for (one, unless it is unknown or ambiguous)."""
+        if name in self.exact:
+            return [name]
+        return self.by_lower.get(name.lower(), [])
+
+    def check(self, names: list[str]) -> list[CheckFailure]:
+        """A failure for the unknown names and one for the ambiguous ones."""
+        unknown: list[str] = []
+        ambiguous: list[str] = []
+        for n in names:
+            found = self.spellings(n)
+            if not found:
+                close = difflib.get_close_matches(n.lower(), list(self.by_lower), n=1)
+                hint = self.by_lower[close[0]][0] if close else None
+                unknown.append(f"{n} (did you mean {hint}?)" if hint else n)
+            elif len(found) > 1:
+                ambiguous.append(f"{n} ({' or '.join(found)})")
+        what = "items" if self.where == "scene graph" else "names"
+        failures = []
+        if unknown:
+            failures.append(
+                CheckFailure(
+                    Outcome.HALLUCINATED_OBJECT,
+                    f"these {what} are not in the {self.where}: " + ", ".join(unknown),
+                )
             )
-        ]
+        if ambiguous:
+            failures.append(
+                CheckFailure(
+                    Outcome.HALLUCINATED_OBJECT,
+                    f"these {what} match more than one name in the {self.where} when case is "
+                    "ignored; answer with the exact spelling: " + ", ".join(ambiguous),
+                )
+            )
+        return failures
 
-    return check
+    def resolve(self, names: list[str]) -> list[str]:
+        """``names`` (checked) in the scene's spelling, each once."""
+        out: dict[str, None] = {}
+        for n in names:
+            found = self.spellings(n)
+            if len(found) == 1:
+                out.setdefault(found[0], None)
+        return list(out)
+
+
+def _named_rooms(scene: SceneGraph, goal: str, mapping: AttributeMapping | None) -> list[str]:
+    """The rooms the goal names (``living_room`` or "living room") and those the mapping's
+    extra objects and facts name, in the scene's order and spelling."""
+    text = " ".join(re.findall(r"[a-z0-9]+", goal.lower().replace("_", " ")))
+    named: set[str] = set()
+    if mapping is not None:
+        for atom in [*mapping.extra_init, *mapping.extra_objects]:
+            named.update(w.lower() for w in re.findall(r"[^\s()]+", atom))
+    out = []
+    for room in scene.rooms:
+        low = room.name.lower()
+        phrase = " ".join(re.findall(r"[a-z0-9]+", low.replace("_", " ")))
+        if low in named or (
+            phrase and re.search(rf"(?<![a-z0-9]){re.escape(phrase)}(?![a-z0-9])", text)
+        ):
+            out.append(room.name)
+    return out
 
 
 def _message_tokens(messages: list[Message]) -> int:
@@ -330,11 +425,20 @@ def _split(
     """``rooms`` cut into consecutive groups whose prompts fit ``budget`` (with the prompts).
 
     Starts from as many equal groups as the whole prompt's size asks for and
-    halves any group whose prompt is still too large; a single room whose
-    prompt does not fit is an error (raise the budget).
+    halves any group whose prompt is still too large.  A budget that the
+    fixed part of the prompt (instructions, goal, domain knowledge) or a
+    single room's prompt does not fit is a configuration error
+    (:class:`~delta.errors.PipelineError`: raise the budget).
     """
     whole = _message_tokens(render(rooms, 1, 1))
     empty = _message_tokens(render([], 1, 1))
+    if empty >= budget:
+        raise PipelineError(
+            f"stage 'scene_graph_pruning': the fixed part of the prompt (instructions, goal "
+            f"and domain knowledge) alone has {empty} tokens, which leaves nothing of the "
+            f"prompt budget of {budget} tokens for the scene in the {what} step; raise the budget "
+            f"above {empty}"
+        )
     room_for_scene = max(1, budget - empty)
     parts = max(1, -(-(whole - empty) // room_for_scene))
     size = max(1, -(-len(rooms) // parts))
@@ -345,11 +449,12 @@ def _split(
         if _message_tokens(render(group, 1, 1)) <= budget:
             done.append(group)
         elif len(group) == 1:
-            raise StageError(
-                f"the prompt showing the {what} of room {group[0].name!r} alone exceeds the "
-                f"prompt budget of {budget} tokens; raise the budget",
-                stage="scene_graph_pruning",
-                check=Outcome.LLM_ERROR.value,
+            need = _message_tokens(render(group, 1, 1))
+            raise PipelineError(
+                f"stage 'scene_graph_pruning': the {what} step's prompt showing room "
+                f"{group[0].name!r} alone has {need} tokens ({empty} of them the fixed part: "
+                f"instructions, goal and domain knowledge), over the prompt budget of {budget} "
+                f"tokens; raise the budget to at least {need}"
             )
         else:
             half = len(group) // 2
