@@ -110,8 +110,9 @@ class _SourceFinder(importlib.abc.MetaPathFinder):
         path: Sequence[str] | None,
         target: ModuleType | None = None,
     ) -> importlib.machinery.ModuleSpec | None:
-        if fullname not in self._names:
-            return None
+        return self._spec(fullname) if fullname in self._names else None
+
+    def _spec(self, fullname: str) -> importlib.machinery.ModuleSpec | None:
         source, _ = _paths(fullname)
         loader = _SourceLoader(fullname, str(source))
         return importlib.util.spec_from_file_location(fullname, source, loader=loader)
@@ -174,20 +175,10 @@ class _GuardedLoader(importlib.abc.Loader):
         loader.exec_module(module)
 
 
-class _GuardedFinder(importlib.abc.MetaPathFinder):
+class _GuardedFinder(_SourceFinder):
     """Finds the compiled planner modules, each with a :class:`_GuardedLoader`."""
 
-    def __init__(self, names: Sequence[str]) -> None:
-        self._names = frozenset(names)
-
-    def find_spec(
-        self,
-        fullname: str,
-        path: Sequence[str] | None,
-        target: ModuleType | None = None,
-    ) -> importlib.machinery.ModuleSpec | None:
-        if fullname not in self._names:
-            return None
+    def _spec(self, fullname: str) -> importlib.machinery.ModuleSpec | None:
         _, compiled = _paths(fullname)
         if not compiled:
             return None

@@ -21,6 +21,7 @@ from typing import Any
 
 from delta import datasets
 from delta.pddl import to_pddl
+from delta.scene import SceneGraph
 
 __all__ = ["configure", "overview", "run"]
 
@@ -71,20 +72,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _scene_summary(name: str, s: SceneGraph) -> dict[str, Any]:
+    return {
+        "name": name,
+        "rooms": len(s.rooms),
+        "items": len(s.item_names()),
+        "floors": list(s.floors),
+    }
+
+
 def overview(registry: datasets.Registry | None = None) -> dict[str, Any]:
     """The data ``delta datasets list --json`` prints."""
     reg = registry or datasets.default_registry()
-    scenes = []
-    for name in reg.list_scenes():
-        s = reg.scene(name)
-        scenes.append(
-            {
-                "name": name,
-                "rooms": len(s.rooms),
-                "items": len(s.item_names()),
-                "floors": list(s.floors),
-            }
-        )
+    scenes = [_scene_summary(name, reg.scene(name)) for name in reg.list_scenes()]
     domains = []
     for name in reg.list_domains():
         spec = reg.domain_spec(name)
@@ -128,15 +128,7 @@ def release_overview(release: datasets.Release) -> dict[str, Any]:
     scenes = []
     for name in release.scene_names():
         s = release.scene(name)
-        scenes.append(
-            {
-                "name": name,
-                "rooms": len(s.rooms),
-                "items": len(s.item_names()),
-                "floors": list(s.floors),
-                "warnings": list(s.warnings),
-            }
-        )
+        scenes.append({**_scene_summary(name, s), "warnings": list(s.warnings)})
     tasks = []
     for name in release.task_names():
         t = release.task(name)

@@ -33,30 +33,44 @@ DATA_DIR = Path(str(resources.files("delta.datasets") / "data"))
 PathLike = str | os.PathLike[str]
 
 
-def _unknown(what: str, name: str, known: list[str]) -> DatasetError:
+def _unknown(
+    what: str,
+    name: str,
+    known: list[str],
+    *,
+    file: str | None = None,
+    otherwise: str | None = None,
+) -> DatasetError:
+    """An unknown name, with the close matches; ``otherwise`` is what is expected when
+    nothing is known (default: ``a registered <what>``)."""
     close = difflib.get_close_matches(name, known, n=3)
     hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
     return DatasetError(
         diagnostics=[
             Diagnostic(
                 f"unknown {what} {name!r}{hint}",
+                file=file,
                 text=name,
-                expected=f"one of {', '.join(known)}" if known else f"a registered {what}",
+                expected=f"one of {', '.join(known)}"
+                if known
+                else otherwise or f"a registered {what}",
             )
         ]
     )
 
 
-def _read_json(path: Path) -> Any:
+def _read_json(path: Path, *, what: str = "file", expected: str = "a JSON object") -> Any:
+    """The parsed JSON of ``path``; :class:`DatasetError` names the file, line and column."""
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise DatasetError(
-            diagnostics=[Diagnostic(f"cannot read file: {exc.strerror}", file=str(path))]
+            diagnostics=[Diagnostic(f"cannot read {what}: {exc.strerror or exc}", file=str(path))]
         ) from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
+        lines = text.splitlines()
         raise DatasetError(
             diagnostics=[
                 Diagnostic(
@@ -64,8 +78,8 @@ def _read_json(path: Path) -> Any:
                     file=str(path),
                     line=exc.lineno,
                     column=exc.colno,
-                    text=text.splitlines()[exc.lineno - 1] if text.splitlines() else "",
-                    expected="a JSON object",
+                    text=lines[exc.lineno - 1] if 0 < exc.lineno <= len(lines) else "",
+                    expected=expected,
                 )
             ]
         ) from None

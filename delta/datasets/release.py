@@ -26,7 +26,6 @@ The authors call the cleaning task ``clean``; ``cleaning`` names it too
 
 from __future__ import annotations
 
-import difflib
 import json
 import os
 import re
@@ -40,6 +39,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from delta.datasets.registry import _read_json
+from delta.datasets.registry import _unknown as _unknown_name
 from delta.errors import DatasetError, Diagnostic, InputError
 from delta.pddl.model import And, Domain, Formula, ObjectDecl, Problem
 from delta.scene import AttributeMapping, SceneGraph, compile_problem
@@ -152,28 +153,11 @@ class ReleaseTask(BaseModel):
     def from_file(cls, path: PathLike, *, name: str | None = None) -> ReleaseTask:
         """Read a task file; :class:`~delta.errors.DatasetError` names the file and key."""
         p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as e:
-            raise DatasetError(
-                diagnostics=[Diagnostic(f"cannot read task file: {e.strerror or e}", file=str(p))]
-            ) from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as e:
-            lines = text.splitlines()
-            raise DatasetError(
-                diagnostics=[
-                    Diagnostic(
-                        f"invalid JSON: {e.msg}",
-                        file=str(p),
-                        line=e.lineno,
-                        column=e.colno,
-                        text=lines[e.lineno - 1] if 0 < e.lineno <= len(lines) else None,
-                        expected="a JSON object (a task file of the authors' release)",
-                    )
-                ]
-            ) from None
+        data = _read_json(
+            p,
+            what="task file",
+            expected="a JSON object (a task file of the authors' release)",
+        )
         return cls.from_dict(data, name=name or p.stem, file=str(p))
 
     @classmethod
@@ -743,17 +727,8 @@ class Release:
 
 
 def _unknown(what: str, name: str, known: list[str], folder: Path) -> DatasetError:
-    close = difflib.get_close_matches(name, known, n=3)
-    hint = f"; did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-    return DatasetError(
-        diagnostics=[
-            Diagnostic(
-                f"unknown {what} {name!r}{hint}",
-                file=str(folder),
-                text=name,
-                expected=f"one of {', '.join(known)}" if known else f"a {what} file in the folder",
-            )
-        ]
+    return _unknown_name(
+        what, name, known, file=str(folder), otherwise=f"a {what} file in the folder"
     )
 
 

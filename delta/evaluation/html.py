@@ -19,6 +19,8 @@ from html import escape
 from typing import Any
 
 from delta.evaluation.report import ALL_DOMAINS_MEAN, pooled_label
+from delta.evaluation.report import _num as _text_num
+from delta.evaluation.report import _pct as _text_pct
 
 __all__ = ["render_html"]
 
@@ -43,17 +45,12 @@ code { font-size: 0.85rem; }
 
 
 def _pct(x: float | None) -> str:
-    return "&ndash;" if x is None else f"{100 * x:.0f}%"
+    return "&ndash;" if x is None else _text_pct(x)
 
 
 def _num(x: Any, digits: int = 1) -> str:
-    if x is None:
-        return "&ndash;"
-    if isinstance(x, float):
-        if x.is_integer() and digits <= 1:
-            return str(int(x))
-        return f"{x:.{digits}f}"
-    return escape(str(x))
+    """The Markdown report's number, escaped, with a dash for none."""
+    return "&ndash;" if x is None else escape(_text_num(x, digits))
 
 
 def _table(

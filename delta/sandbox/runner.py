@@ -12,6 +12,7 @@ parses the length-prefixed frames of the result channel strictly.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import keyword
 import os
@@ -505,34 +506,28 @@ def _run(
             shutil.rmtree(base, ignore_errors=True)
 
 
-_PDEATHSIG: list[list[str]] = []
-
-
-def _parent_death_prefix() -> list[str]:
-    """``setpriv --pdeathsig KILL --`` (util-linux) when it works here, else ``[]``.
+@functools.lru_cache(maxsize=1)
+def _parent_death_prefix() -> tuple[str, ...]:
+    """``setpriv --pdeathsig KILL --`` (util-linux) when it works here, else ``()``.
 
     The launcher process then gets SIGKILL when the process that started it
     dies, even by SIGKILL: bubblewrap (``--die-with-parent``) and ``unshare``
     (``--kill-child``) pass that on to the sandbox's process 1, whose end
     kills every process of its pid namespace.  Probed once per process.
     """
-    if not _PDEATHSIG:
-        exe = shutil.which("setpriv")
-        prefix: list[str] = []
-        if exe:
-            try:
-                probe = subprocess.run(
-                    [exe, "--pdeathsig", "KILL", "--", "/bin/true"],
-                    stdin=subprocess.DEVNULL,
-                    capture_output=True,
-                    timeout=10,
-                )
-                if probe.returncode == 0:
-                    prefix = [exe, "--pdeathsig", "KILL", "--"]
-            except (OSError, subprocess.SubprocessError):
-                pass
-        _PDEATHSIG.append(prefix)
-    return list(_PDEATHSIG[0])
+    exe = shutil.which("setpriv")
+    if not exe:
+        return ()
+    try:
+        probe = subprocess.run(
+            [exe, "--pdeathsig", "KILL", "--", "/bin/true"],
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return ()
+    return (exe, "--pdeathsig", "KILL", "--") if probe.returncode == 0 else ()
 
 
 def _plain(executable: str, spec: LaunchSpec) -> list[str]:
