@@ -391,11 +391,14 @@ def _context_size(ctx: StageContext) -> int | None:
     model = getattr(ctx.llm, "model", None)
     if not isinstance(model, str) or not model or model.startswith("scripted"):
         return None
-    try:
-        import litellm
+    from delta.scene.prune import _load_litellm  # offline: the bundled cost map
 
+    litellm = _load_litellm()
+    if litellm is None:
+        return None
+    try:
         info = litellm.get_model_info(model)
-    except Exception:  # an unknown model (or no litellm): no default budget
+    except Exception:  # an unknown model: no default budget
         return None
     size = info.get("max_input_tokens") or info.get("max_tokens")
     return int(size) if isinstance(size, int) and size > 0 else None
